@@ -1,0 +1,349 @@
+//! Moving-least-squares fit of the local cubic (Eqs. 17, 18).
+//!
+//! Around a shading point x, in scaled local coordinates b' = F (b - x) / sigma_n
+//! (F a rotation into the fitting frame), minimise
+//!
+//!   sum_i w(|b_i'|) [P(b_i')^2 + |grad P(b_i') - n_i'|^2] + mu |c_nonlinear|^2
+//!
+//! with w(r) = exp(-r^2 / 2) cut to zero beyond r = 3, plus 32 mesh-wide points
+//! at weight 0.01 as a regulariser, subject to the hard constraint c_1 = 0
+//! (P(0) = 0). The 19 remaining unknowns solve a 19x19 SPD system by LDL^T in f64.
+
+use glam::{DMat3, DVec3};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+use super::poly::{monomial_gradients, monomials, Cubic, N_COEFFS};
+use crate::error::{Error, Result};
+use crate::geometry::{SurfaceSampler, TriangleMesh};
+
+/// Unknowns of the fit: every coefficient but c_1, which is fixed at 0.
+const N: usize = N_COEFFS - 1;
+
+/// Parameters of the fit, with the authors' values in [`FitOptions::PAPER`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FitOptions {
+    /// Ridge mu on the quadratic and cubic coefficients (the authors leave the
+    /// linear terms unregularised). Paper: 1e-4.
+    pub ridge: f64,
+    /// Weight of each mesh-wide regularising constraint. Paper: 0.01.
+    pub global_weight: f64,
+    /// Kernel cut-off radius in units of sigma_n. Paper: 3.
+    pub cutoff: f64,
+}
+
+impl FitOptions {
+    pub const PAPER: FitOptions = FitOptions {
+        ridge: 1e-4,
+        global_weight: 0.01,
+        cutoff: 3.0,
+    };
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions::PAPER
+    }
+}
+
+/// Number of mesh-wide regularising points (paper: 32).
+pub const N_GLOBAL: usize = 32;
+
+/// Upper bound on the point count m of Eq. 17. A kernel tiny against the mesh
+/// asks for more points than memory holds; beyond this, kernels are under-sampled
+/// (reported per fit as `kernel_points`) rather than the machine exhausted.
+pub const MAX_POINTS: usize = 1 << 22;
+
+/// Oriented points b_i, n_i sampled uniformly by area on the boundary, a k-d tree
+/// over them, and the mesh-wide regularising points.
+pub struct PointCloud {
+    points: Vec<[f64; 3]>,
+    normals: Vec<DVec3>,
+    tree: ImmutableKdTree<f64, 3>,
+    global: Vec<(DVec3, DVec3)>,
+}
+
+/// m = max(1024, 2 A / sigma_n^2) (Eq. 17), capped at [`MAX_POINTS`].
+pub fn point_count(area: f64, sigma_n: f64) -> usize {
+    let m = (2.0 * area / (sigma_n * sigma_n)).ceil();
+    if m.is_finite() {
+        (m as usize).clamp(1024, MAX_POINTS)
+    } else {
+        MAX_POINTS
+    }
+}
+
+impl PointCloud {
+    /// Samples the point set of Eq. 17 for kernel size `sigma_n` (scene units).
+    pub fn sample(mesh: &TriangleMesh, sigma_n: f64, seed: u64) -> Result<Self> {
+        if !(sigma_n.is_finite() && sigma_n > 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "sigma_n",
+                value: sigma_n,
+                expected: "a finite value > 0",
+            });
+        }
+        let sampler = SurfaceSampler::new(mesh);
+        let m = point_count(sampler.area(), sigma_n);
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let draw = |rng: &mut Pcg64Mcg| {
+            let s = sampler.sample(mesh, [rng.random(), rng.random(), rng.random()]);
+            (s.position.as_dvec3(), s.normal.as_dvec3())
+        };
+        let global = (0..N_GLOBAL).map(|_| draw(&mut rng)).collect();
+        let (points, normals) = (0..m).map(|_| draw(&mut rng)).unzip();
+        Ok(PointCloud::from_points(points, normals, global))
+    }
+
+    /// A cloud from explicit oriented points; `normals` must be unit length.
+    pub fn from_points(
+        points: Vec<DVec3>,
+        normals: Vec<DVec3>,
+        global: Vec<(DVec3, DVec3)>,
+    ) -> Self {
+        assert_eq!(points.len(), normals.len());
+        let points: Vec<[f64; 3]> = points.iter().map(|p| p.to_array()).collect();
+        let tree = ImmutableKdTree::new_from_slice(&points).expect("k-d tree over finite points");
+        PointCloud {
+            points,
+            normals,
+            tree,
+            global,
+        }
+    }
+
+    /// The same cloud under a rigid motion p -> rotation * p + translation.
+    pub fn transformed(&self, rotation: DMat3, translation: DVec3) -> Self {
+        let map = |p: DVec3| rotation * p + translation;
+        PointCloud::from_points(
+            self.points.iter().map(|&p| map(DVec3::from(p))).collect(),
+            self.normals.iter().map(|&n| rotation * n).collect(),
+            self.global
+                .iter()
+                .map(|&(p, n)| (map(p), rotation * n))
+                .collect(),
+        )
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+/// A fitted descriptor and what it took.
+#[derive(Clone, Copy, Debug)]
+pub struct Fit {
+    /// P in the scaled fitting frame, c_1 = 0.
+    pub poly: Cubic,
+    /// Sampled points inside the kernel cut-off. Below 20 the local data alone
+    /// cannot determine a cubic and the regularisers decide the rest.
+    pub kernel_points: usize,
+    /// Kernel-weighted mean |P(b_i')| over those points (0 for a perfect fit), in sigma_n.
+    pub mean_abs_value: f64,
+    /// Kernel-weighted mean angle between grad P(b_i') and n_i, in degrees.
+    pub mean_normal_angle: f64,
+    /// max/min pivot of the LDL^T factorisation: a cheap lower bound on the
+    /// condition number of the normal equations.
+    pub pivot_ratio: f64,
+}
+
+/// Fits P around `x` (scene units) with kernel size `sigma_n`; `local_from_world`
+/// rotates scene directions into the fitting frame (identity: world orientation).
+pub fn fit(
+    cloud: &PointCloud,
+    x: DVec3,
+    sigma_n: f64,
+    local_from_world: DMat3,
+    options: &FitOptions,
+) -> Result<Fit> {
+    if !x.is_finite() {
+        return Err(Error::Other(format!("fit centre {x} is not finite")));
+    }
+    let inv_sigma = 1.0 / sigma_n;
+    let scaled = |b: DVec3| local_from_world * ((b - x) * inv_sigma);
+    let radius = options.cutoff * sigma_n;
+    let neighbours = cloud
+        .tree
+        .query(&x.to_array())
+        .within::<SquaredEuclidean<f64>>(radius * radius)
+        .unsorted()
+        .execute();
+
+    let mut normal = NormalEquations::default();
+    for n in &neighbours {
+        let i = n.item as usize;
+        let b = scaled(DVec3::from(cloud.points[i]));
+        let w = (-0.5 * b.length_squared()).exp();
+        normal.add(b, local_from_world * cloud.normals[i], w);
+    }
+    for &(p, n) in &cloud.global {
+        let b = scaled(p);
+        normal.add(b, local_from_world * n, options.global_weight * leverage(b));
+    }
+    // mu |c|^2 on the quadratic and cubic terms: unknown j is coefficient j + 1.
+    for j in 3..N {
+        normal.a[j][j] += options.ridge;
+    }
+    let (solution, pivot_ratio) = solve_ldlt(normal.a, normal.rhs).ok_or_else(|| {
+        Error::Other(format!(
+            "descriptor fit at {x}: normal equations are singular"
+        ))
+    })?;
+    let mut c = [0.0; N_COEFFS];
+    c[1..].copy_from_slice(&solution);
+    let poly = Cubic(c);
+
+    let (mut weight, mut value, mut angle) = (0.0, 0.0, 0.0);
+    for n in &neighbours {
+        let i = n.item as usize;
+        let b = scaled(DVec3::from(cloud.points[i]));
+        let w = (-0.5 * b.length_squared()).exp();
+        weight += w;
+        value += w * poly.eval(b).abs();
+        angle += w * poly
+            .gradient(b)
+            .angle_between(local_from_world * cloud.normals[i])
+            .to_degrees();
+    }
+    let mean = |s: f64| if weight > 0.0 { s / weight } else { 0.0 };
+    Ok(Fit {
+        poly,
+        kernel_points: neighbours.len(),
+        mean_abs_value: mean(value),
+        mean_normal_angle: mean(angle),
+        pivot_ratio,
+    })
+}
+
+/// Down-weights a mesh-wide constraint at b' by its leverage: cubic monomials
+/// grow like |b'|^3, so a literal weight lets a few far points outweigh the whole
+/// kernel (a flat face 10 sigma_n from any edge fits with a 2 degree normal error).
+/// With 1 / (1 + |b'|^2)^3 each point contributes O(weight) at any distance and
+/// the constraints stay the weak regulariser the paper describes.
+#[inline]
+fn leverage(b: DVec3) -> f64 {
+    (1.0 + b.length_squared()).powi(-3)
+}
+
+/// A = sum w (v v^T + sum_k g_k g_k^T), rhs = sum w sum_k g_k n_k over the 19
+/// unknowns, v the value row and g_k the gradient rows of one constraint point.
+struct NormalEquations {
+    a: [[f64; N]; N],
+    rhs: [f64; N],
+}
+
+impl Default for NormalEquations {
+    fn default() -> Self {
+        NormalEquations {
+            a: [[0.0; N]; N],
+            rhs: [0.0; N],
+        }
+    }
+}
+
+impl NormalEquations {
+    #[inline]
+    fn add(&mut self, b: DVec3, n: DVec3, w: f64) {
+        let m = monomials(b);
+        let [gx, gy, gz] = monomial_gradients(b);
+        // Drop c_1: rows start at coefficient index 1.
+        let rows = [&m[1..], &gx[1..], &gy[1..], &gz[1..]];
+        let targets = [0.0, n.x, n.y, n.z];
+        for (row, target) in rows.iter().zip(targets) {
+            for i in 0..N {
+                let wi = w * row[i];
+                if wi == 0.0 {
+                    continue;
+                }
+                self.rhs[i] += wi * target;
+                for (a, &r) in self.a[i].iter_mut().zip(row.iter()) {
+                    *a += wi * r;
+                }
+            }
+        }
+    }
+}
+
+/// Solves the SPD system A x = b by A = L D L^T; also returns max/min of D.
+/// None when a pivot is not positive and finite.
+// Index loops mirror the textbook recurrences L_ij = (A_ij - sum_k L_ik L_jk D_k) / D_j.
+#[allow(clippy::needless_range_loop)]
+fn solve_ldlt(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<([f64; N], f64)> {
+    // In place: strict lower triangle of `a` becomes L, its diagonal D.
+    for j in 0..N {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k] * a[k][k];
+        }
+        if !(d.is_finite() && d > 0.0) {
+            return None;
+        }
+        a[j][j] = d;
+        for i in j + 1..N {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= a[i][k] * a[j][k] * a[k][k];
+            }
+            a[i][j] = s / d;
+        }
+    }
+    for i in 0..N {
+        for k in 0..i {
+            b[i] -= a[i][k] * b[k];
+        }
+    }
+    for i in 0..N {
+        b[i] /= a[i][i];
+    }
+    for i in (0..N).rev() {
+        for k in i + 1..N {
+            b[i] -= a[k][i] * b[k];
+        }
+    }
+    let pivots = (0..N).map(|i| a[i][i]);
+    let (lo, hi) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), d| {
+        (lo.min(d), hi.max(d))
+    });
+    b.iter().all(|v| v.is_finite()).then_some((b, hi / lo))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ldlt_solves_a_random_spd_system() {
+        let mut rng = Pcg64Mcg::seed_from_u64(7);
+        let m: [[f64; N]; N] =
+            std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+        let mut a = [[0.0; N]; N];
+        for i in 0..N {
+            for j in 0..N {
+                a[i][j] =
+                    (0..N).map(|k| m[i][k] * m[j][k]).sum::<f64>() + if i == j { 0.1 } else { 0.0 };
+            }
+        }
+        let x: [f64; N] = std::array::from_fn(|i| i as f64 - 9.0);
+        let b: [f64; N] = std::array::from_fn(|i| (0..N).map(|j| a[i][j] * x[j]).sum());
+        let (solved, ratio) = solve_ldlt(a, b).unwrap();
+        for (s, e) in solved.iter().zip(&x) {
+            assert!((s - e).abs() < 1e-8, "{s} vs {e}");
+        }
+        assert!(ratio >= 1.0);
+        let mut singular = a;
+        singular[3] = [0.0; N];
+        assert!(solve_ldlt(singular, b).is_none());
+    }
+
+    #[test]
+    fn point_count_rule() {
+        assert_eq!(point_count(1.0, 1.0), 1024);
+        assert_eq!(point_count(10_000.0, 1.0), 20_000);
+        assert_eq!(point_count(1.0, 1e-9), MAX_POINTS);
+    }
+}

@@ -1,0 +1,16 @@
+//! The local polynomial shape descriptor (section 4, "Polynomial shape descriptors").
+//!
+//! [`poly`] is the cubic and its frame changes, [`fit`] the moving-least-squares
+//! fit around one point, [`precompute`] the per-vertex fits of a (mesh, sigma_n)
+//! pair interpolated at hit points, and [`project`] the projection of a sampled
+//! exit point back onto the mesh along the polynomial's gradient.
+
+pub mod fit;
+pub mod poly;
+pub mod precompute;
+pub mod project;
+
+pub use fit::{fit, Fit, FitOptions, PointCloud};
+pub use poly::{Cubic, FrameChange, N_COEFFS};
+pub use precompute::{frame_from_z, VertexDescriptors};
+pub use project::project;

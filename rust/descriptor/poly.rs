@@ -1,0 +1,312 @@
+//! The degree-3 trivariate polynomial P of the shape descriptor (section 4).
+//!
+//! Coefficients c_1..c_20 multiply the monomials in the authors' order: by degree,
+//! lexicographic within a degree (1, x, y, z, x^2, xy, xz, y^2, yz, z^2, x^3, x^2y,
+//! x^2z, xy^2, xyz, xz^2, y^3, y^2z, yz^2, z^3). Index k here is c_{k+1} there.
+
+use glam::{DMat3, DVec3};
+
+/// Number of coefficients of a trivariate cubic.
+pub const N_COEFFS: usize = 20;
+
+/// Exponents (of x, y, z) of each monomial, in coefficient order.
+pub const EXPONENTS: [[u8; 3]; N_COEFFS] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [0, 1, 0],
+    [0, 0, 1],
+    [2, 0, 0],
+    [1, 1, 0],
+    [1, 0, 1],
+    [0, 2, 0],
+    [0, 1, 1],
+    [0, 0, 2],
+    [3, 0, 0],
+    [2, 1, 0],
+    [2, 0, 1],
+    [1, 2, 0],
+    [1, 1, 1],
+    [1, 0, 2],
+    [0, 3, 0],
+    [0, 2, 1],
+    [0, 1, 2],
+    [0, 0, 3],
+];
+
+/// Coefficient index of x^a y^b z^c (a + b + c <= 3).
+fn index_of(e: [u8; 3]) -> usize {
+    EXPONENTS
+        .iter()
+        .position(|&x| x == e)
+        .expect("monomial of degree <= 3")
+}
+
+/// The monomials at p, in coefficient order.
+#[inline]
+pub fn monomials(p: DVec3) -> [f64; N_COEFFS] {
+    let (x, y, z) = (p.x, p.y, p.z);
+    let (xx, yy, zz) = (x * x, y * y, z * z);
+    [
+        1.0,
+        x,
+        y,
+        z,
+        xx,
+        x * y,
+        x * z,
+        yy,
+        y * z,
+        zz,
+        xx * x,
+        xx * y,
+        xx * z,
+        x * yy,
+        x * y * z,
+        x * zz,
+        yy * y,
+        yy * z,
+        y * zz,
+        zz * z,
+    ]
+}
+
+/// Partial derivatives of the monomials at p: rows d/dx, d/dy, d/dz.
+#[inline]
+pub fn monomial_gradients(p: DVec3) -> [[f64; N_COEFFS]; 3] {
+    let (x, y, z) = (p.x, p.y, p.z);
+    let (xx, yy, zz) = (x * x, y * y, z * z);
+    let (xy, xz, yz) = (x * y, x * z, y * z);
+    [
+        [
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            2.0 * x,
+            y,
+            z,
+            0.0,
+            0.0,
+            0.0,
+            3.0 * xx,
+            2.0 * xy,
+            2.0 * xz,
+            yy,
+            yz,
+            zz,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            x,
+            0.0,
+            2.0 * y,
+            z,
+            0.0,
+            0.0,
+            xx,
+            0.0,
+            2.0 * xy,
+            xz,
+            0.0,
+            3.0 * yy,
+            2.0 * yz,
+            zz,
+            0.0,
+        ],
+        [
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            x,
+            0.0,
+            y,
+            2.0 * z,
+            0.0,
+            0.0,
+            xx,
+            0.0,
+            xy,
+            2.0 * xz,
+            0.0,
+            yy,
+            2.0 * yz,
+            3.0 * zz,
+        ],
+    ]
+}
+
+/// A cubic P(p) = sum_k c_k m_k(p).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cubic(pub [f64; N_COEFFS]);
+
+impl Cubic {
+    pub fn eval(&self, p: DVec3) -> f64 {
+        dot(&self.0, &monomials(p))
+    }
+
+    pub fn gradient(&self, p: DVec3) -> DVec3 {
+        let [dx, dy, dz] = monomial_gradients(p);
+        DVec3::new(dot(&self.0, &dx), dot(&self.0, &dy), dot(&self.0, &dz))
+    }
+
+    /// The same polynomial expressed in another frame: with q = old_from_new * p,
+    /// the result R satisfies R(p) = self(q) for all p.
+    pub fn rotated(&self, old_from_new: DMat3) -> Cubic {
+        Cubic(FrameChange::new(old_from_new).apply(&self.0))
+    }
+
+    pub fn to_f32(&self) -> [f32; N_COEFFS] {
+        self.0.map(|c| c as f32)
+    }
+
+    pub fn from_f32(c: &[f32; N_COEFFS]) -> Cubic {
+        Cubic(c.map(f64::from))
+    }
+}
+
+#[inline]
+fn dot(a: &[f64; N_COEFFS], b: &[f64; N_COEFFS]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
+}
+
+/// The 20x20 linear map that substitutes a linear change of variables
+/// q = old_from_new * p into a cubic: c_new = T c_old.
+///
+/// Column k of T holds the coefficients of m_k(old_from_new * p), the product of
+/// the rows of old_from_new (linear forms in p) raised to m_k's exponents.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameChange(pub [[f64; N_COEFFS]; N_COEFFS]);
+
+impl FrameChange {
+    pub fn new(old_from_new: DMat3) -> Self {
+        let rows = [
+            old_from_new.row(0),
+            old_from_new.row(1),
+            old_from_new.row(2),
+        ];
+        let mut t = [[0.0; N_COEFFS]; N_COEFFS];
+        for (k, e) in EXPONENTS.iter().enumerate() {
+            let mut poly = [0.0; N_COEFFS];
+            poly[0] = 1.0;
+            for (axis, &power) in e.iter().enumerate() {
+                for _ in 0..power {
+                    poly = multiply_linear(&poly, rows[axis]);
+                }
+            }
+            for (row, &value) in t.iter_mut().zip(&poly) {
+                row[k] = value;
+            }
+        }
+        FrameChange(t)
+    }
+
+    pub fn apply(&self, c: &[f64; N_COEFFS]) -> [f64; N_COEFFS] {
+        self.0.map(|row| dot(&row, c))
+    }
+}
+
+/// poly(p) * (l . p), for poly of degree <= 2.
+fn multiply_linear(poly: &[f64; N_COEFFS], l: DVec3) -> [f64; N_COEFFS] {
+    let mut out = [0.0; N_COEFFS];
+    for (k, &c) in poly.iter().enumerate() {
+        if c == 0.0 {
+            continue;
+        }
+        let e = EXPONENTS[k];
+        debug_assert!(e.iter().sum::<u8>() < 3, "product would exceed degree 3");
+        for axis in 0..3 {
+            let mut raised = e;
+            raised[axis] += 1;
+            out[index_of(raised)] += c * l[axis];
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64Mcg;
+
+    fn random_rotation(rng: &mut Pcg64Mcg) -> DMat3 {
+        let axis = DVec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        DMat3::from_axis_angle(
+            axis.normalize(),
+            rng.random_range(0.0..std::f64::consts::TAU),
+        )
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let mut rng = Pcg64Mcg::seed_from_u64(1);
+        let p = Cubic(std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+        for _ in 0..100 {
+            let x = DVec3::new(
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+            );
+            let h = 1e-6;
+            let fd = DVec3::new(
+                p.eval(x + DVec3::X * h) - p.eval(x - DVec3::X * h),
+                p.eval(x + DVec3::Y * h) - p.eval(x - DVec3::Y * h),
+                p.eval(x + DVec3::Z * h) - p.eval(x - DVec3::Z * h),
+            ) / (2.0 * h);
+            assert!((fd - p.gradient(x)).length() < 1e-6);
+        }
+    }
+
+    /// The frame change agrees with brute-force re-evaluation to 1e-10 (f64).
+    #[test]
+    fn rotation_matches_reevaluation() {
+        let mut rng = Pcg64Mcg::seed_from_u64(2);
+        for _ in 0..50 {
+            let p = Cubic(std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+            let old_from_new = random_rotation(&mut rng);
+            let r = p.rotated(old_from_new);
+            for _ in 0..50 {
+                let x = DVec3::new(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                );
+                let err = (r.eval(x) - p.eval(old_from_new * x)).abs();
+                assert!(err <= 1e-10, "error {err}");
+            }
+            // Rotating back recovers the coefficients.
+            let back = r.rotated(old_from_new.transpose());
+            for (a, b) in back.0.iter().zip(&p.0) {
+                assert!((a - b).abs() <= 1e-10);
+            }
+        }
+    }
+
+    #[test]
+    fn identity_and_axis_permutation() {
+        let c: [f64; N_COEFFS] = std::array::from_fn(|k| k as f64 + 1.0);
+        assert_eq!(Cubic(c).rotated(DMat3::IDENTITY).0, c);
+        // Swapping x and y maps the coefficient of x^2 y to that of x y^2.
+        let swap = DMat3::from_cols(DVec3::Y, DVec3::X, DVec3::Z);
+        let mut e = [0.0; N_COEFFS];
+        e[index_of([2, 1, 0])] = 1.0;
+        let s = Cubic(e).rotated(swap);
+        assert_eq!(s.0[index_of([1, 2, 0])], 1.0);
+        assert_eq!(s.0.iter().filter(|&&v| v != 0.0).count(), 1);
+    }
+}

@@ -1,0 +1,164 @@
+//! Per-vertex descriptor precompute for one (mesh, sigma_n) pair.
+//!
+//! Fits run once per vertex in world orientation (about 80 bytes per vertex as
+//! f32); at a hit point the three vertex fits are blended with barycentrics and
+//! rotated into the incident frame, so no fit runs at render time.
+
+use std::time::Instant;
+
+use glam::{DMat3, DVec3};
+use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+
+use super::fit::{fit, FitOptions, PointCloud};
+use super::poly::{Cubic, N_COEFFS};
+use crate::error::Result;
+use crate::geometry::TriangleMesh;
+
+/// Coefficients of one fit per vertex, in the scaled world-aligned frame.
+#[derive(Clone, Debug)]
+pub struct VertexDescriptors {
+    /// Kernel size the fits were made for (scene units).
+    pub sigma_n: f64,
+    pub coeffs: Vec<[f32; N_COEFFS]>,
+    pub stats: PrecomputeStats,
+}
+
+/// Aggregate quality and cost of a precompute.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PrecomputeStats {
+    pub vertices: usize,
+    /// Points in the sampled cloud (m of Eq. 17).
+    pub cloud_points: usize,
+    pub seconds: f64,
+    /// Mean over vertices of the kernel-weighted mean |P| at the sampled points (sigma_n).
+    pub mean_abs_value: f64,
+    /// Mean over vertices of the kernel-weighted mean angle(grad P, n), degrees.
+    pub mean_normal_angle: f64,
+    /// Vertices whose kernel held fewer than 20 points (regulariser-dominated fits).
+    pub sparse_fits: usize,
+    /// Largest LDL^T pivot ratio seen.
+    pub max_pivot_ratio: f64,
+}
+
+impl VertexDescriptors {
+    /// Fits every vertex of `mesh` in parallel, with a progress bar on a terminal.
+    pub fn precompute(
+        mesh: &TriangleMesh,
+        sigma_n: f64,
+        options: &FitOptions,
+        seed: u64,
+    ) -> Result<Self> {
+        let start = Instant::now();
+        let cloud = PointCloud::sample(mesh, sigma_n, seed)?;
+        let bar = ProgressBar::new(mesh.positions.len() as u64).with_style(
+            ProgressStyle::with_template("fit {bar:40} {pos}/{len} vertices {per_sec} eta {eta}")
+                .expect("valid template"),
+        );
+        let fits: Vec<_> = mesh
+            .positions
+            .par_iter()
+            .progress_with(bar)
+            .map(|p| fit(&cloud, p.as_dvec3(), sigma_n, DMat3::IDENTITY, options))
+            .collect::<Result<_>>()?;
+        let n = fits.len() as f64;
+        let stats = PrecomputeStats {
+            vertices: fits.len(),
+            cloud_points: cloud.len(),
+            seconds: start.elapsed().as_secs_f64(),
+            mean_abs_value: fits.iter().map(|f| f.mean_abs_value).sum::<f64>() / n,
+            mean_normal_angle: fits.iter().map(|f| f.mean_normal_angle).sum::<f64>() / n,
+            sparse_fits: fits.iter().filter(|f| f.kernel_points < N_COEFFS).count(),
+            max_pivot_ratio: fits.iter().map(|f| f.pivot_ratio).fold(0.0, f64::max),
+        };
+        Ok(VertexDescriptors {
+            sigma_n,
+            coeffs: fits.iter().map(|f| f.poly.to_f32()).collect(),
+            stats,
+        })
+    }
+
+    /// The barycentric blend of the three vertex fits of `face` (world orientation).
+    pub fn interpolate(&self, mesh: &TriangleMesh, face: u32, barycentric: [f32; 2]) -> Cubic {
+        let [b1, b2] = barycentric.map(f64::from);
+        let weights = [1.0 - b1 - b2, b1, b2];
+        let mut c = [0.0; N_COEFFS];
+        for (&v, w) in mesh.indices[face as usize].iter().zip(weights) {
+            for (c, &vc) in c.iter_mut().zip(&self.coeffs[v as usize]) {
+                *c += w * f64::from(vc);
+            }
+        }
+        Cubic(c)
+    }
+
+    /// The interpolated fit in the frame whose axes (columns of `world_from_local`,
+    /// orthonormal) are given in world space, e.g. z along the refracted direction.
+    pub fn in_frame(
+        &self,
+        mesh: &TriangleMesh,
+        face: u32,
+        barycentric: [f32; 2],
+        world_from_local: DMat3,
+    ) -> Cubic {
+        self.interpolate(mesh, face, barycentric)
+            .rotated(world_from_local)
+    }
+
+    /// Writes the coefficients as an n x 20 f32 .npy, atomically.
+    pub fn write_npy(&self, path: &std::path::Path) -> Result<()> {
+        let data = self.coeffs.iter().flatten().copied().collect();
+        crate::io::write_npy_f32(path, self.coeffs.len(), N_COEFFS, data)
+    }
+}
+
+/// An orthonormal frame with the given unit z-axis (Duff et al. 2017), columns (s, t, z).
+pub fn frame_from_z(z: DVec3) -> DMat3 {
+    let sign = 1f64.copysign(z.z);
+    let a = -1.0 / (sign + z.z);
+    let b = z.x * z.y * a;
+    let s = DVec3::new(1.0 + sign * z.x * z.x * a, sign * b, -sign * z.x);
+    let t = DVec3::new(b, sign + z.y * z.y * a, -z.y);
+    DMat3::from_cols(s, t, z)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::procedural::Shape;
+
+    #[test]
+    fn frame_is_orthonormal_with_the_given_z() {
+        for z in [
+            DVec3::Z,
+            -DVec3::Z,
+            DVec3::X,
+            DVec3::new(0.3, -0.4, 0.5).normalize(),
+        ] {
+            let f = frame_from_z(z);
+            assert!((f.transpose() * f - DMat3::IDENTITY)
+                .abs()
+                .to_cols_array()
+                .iter()
+                .all(|&e| e < 1e-12));
+            assert!((f.z_axis - z).length() < 1e-12);
+            assert!(f.determinant() > 0.0);
+        }
+    }
+
+    /// On a sphere, the fit in a frame whose z is the inward normal (normal
+    /// incidence) has grad P(0) = -z: the rotation carries the descriptor along.
+    #[test]
+    fn interpolated_fit_in_the_incident_frame() {
+        let mesh = Shape::Sphere { radius: 1.0 }.mesh(24).unwrap();
+        let d = VertexDescriptors::precompute(&mesh, 0.2, &FitOptions::PAPER, 3).unwrap();
+        assert_eq!(d.coeffs.len(), mesh.positions.len());
+        for face in [0u32, 17, 300] {
+            let [a, b, c] = mesh.triangle(face as usize);
+            let x = ((a + b + c) / 3.0).as_dvec3();
+            let local = d.in_frame(&mesh, face, [1.0 / 3.0; 2], frame_from_z(-x.normalize()));
+            let g = local.gradient(DVec3::ZERO);
+            assert!((g.normalize() - -DVec3::Z).length() < 0.02, "{g}");
+            assert_eq!(local.0[0], 0.0);
+        }
+    }
+}

@@ -1,0 +1,247 @@
+//! Mesh loaders: Wavefront OBJ (tobj) and glTF 2.0 (.gltf/.glb, gltf crate).
+//!
+//! Every loader ends in [`TriangleMesh::new`], so all meshes get the same checks:
+//! finite coordinates, valid indices, degenerate triangles dropped and counted.
+
+use std::path::Path;
+
+use glam::{Mat4, Vec3};
+
+use super::mesh::TriangleMesh;
+use crate::error::{Error, Result};
+
+/// Loads a mesh file by extension, merging all its objects (for glTF: every mesh
+/// instance of the default scene, in world space) into one mesh.
+pub fn load_mesh(path: &Path) -> Result<TriangleMesh> {
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let mesh = match extension.as_str() {
+        "obj" => load_obj(path)?,
+        "gltf" | "glb" => load_gltf(path)?,
+        _ => {
+            return Err(Error::parse(
+                path,
+                "unsupported mesh format (expected .obj, .gltf or .glb)",
+            ))
+        }
+    };
+    if mesh.dropped_degenerate > 0 {
+        eprintln!(
+            "{}: dropped {} degenerate triangles",
+            path.display(),
+            mesh.dropped_degenerate
+        );
+    }
+    Ok(mesh)
+}
+
+fn name_of(path: &Path) -> String {
+    path.display().to_string()
+}
+
+/// OBJ by position indices only: normal and texture indices would split vertices
+/// along seams. File normals are used when they are per position.
+pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        single_index: false,
+        ignore_points: true,
+        ignore_lines: true,
+    };
+    let (models, _) =
+        tobj::load_obj(path, &options).map_err(|e| Error::parse(path, e.to_string()))?;
+    let mut positions = Vec::new();
+    let mut indices = Vec::new();
+    let mut normals = Vec::new();
+    let mut all_have_normals = true;
+    for model in &models {
+        let m = &model.mesh;
+        let base = positions.len() as u32;
+        positions.extend(
+            m.positions
+                .chunks_exact(3)
+                .map(|p| Vec3::new(p[0], p[1], p[2])),
+        );
+        indices.extend(
+            m.indices
+                .chunks_exact(3)
+                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+        );
+        // Normals are per position only when their index stream equals the position's.
+        let per_position = !m.normals.is_empty() && m.normal_indices == m.indices;
+        all_have_normals &= per_position;
+        if per_position {
+            normals.extend(
+                m.normals
+                    .chunks_exact(3)
+                    .map(|n| Vec3::new(n[0], n[1], n[2])),
+            );
+            normals.resize(positions.len(), Vec3::ZERO);
+        }
+    }
+    if positions.is_empty() {
+        return Err(Error::parse(path, "no triangles"));
+    }
+    let normals = (all_have_normals && normals.len() == positions.len()).then_some(normals);
+    TriangleMesh::new(name_of(path), positions, indices, normals)
+}
+
+/// Every triangle primitive of the default (or first) scene, transformed to world space.
+pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
+    let (document, buffers, _) =
+        gltf::import(path).map_err(|e| Error::parse(path, e.to_string()))?;
+    let scene = document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+        .ok_or_else(|| Error::parse(path, "no scene"))?;
+    let mut positions = Vec::new();
+    let mut normals = Vec::new();
+    let mut indices = Vec::new();
+    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
+    while let Some((node, parent)) = stack.pop() {
+        let world_from_node = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+        stack.extend(node.children().map(|c| (c, world_from_node)));
+        let Some(mesh) = node.mesh() else { continue };
+        let normal_matrix = world_from_node.inverse().transpose();
+        let flip = world_from_node.determinant() < 0.0;
+        for primitive in mesh.primitives() {
+            if primitive.mode() != gltf::mesh::Mode::Triangles {
+                return Err(Error::parse(
+                    path,
+                    format!(
+                        "mesh '{}': only triangle primitives are supported",
+                        mesh.name().unwrap_or("?")
+                    ),
+                ));
+            }
+            let reader = primitive.reader(|b| Some(&buffers[b.index()]));
+            let Some(p) = reader.read_positions() else {
+                return Err(Error::parse(path, "primitive without POSITION"));
+            };
+            let base = positions.len() as u32;
+            let count = p.len();
+            positions.extend(p.map(|p| world_from_node.transform_point3(Vec3::from(p))));
+            match reader.read_normals() {
+                Some(n) => {
+                    normals.extend(n.map(|n| normal_matrix.transform_vector3(Vec3::from(n))))
+                }
+                None => normals.resize(positions.len(), Vec3::ZERO),
+            }
+            let local: Vec<u32> = match reader.read_indices() {
+                Some(i) => i.into_u32().collect(),
+                None => (0..count as u32).collect(),
+            };
+            if local.len() % 3 != 0 {
+                return Err(Error::parse(path, "index count is not a multiple of 3"));
+            }
+            indices.extend(local.chunks_exact(3).map(|t| {
+                let t = [t[0] + base, t[1] + base, t[2] + base];
+                if flip {
+                    [t[0], t[2], t[1]]
+                } else {
+                    t
+                }
+            }));
+        }
+    }
+    if indices.is_empty() {
+        return Err(Error::parse(path, "no triangles in the scene"));
+    }
+    TriangleMesh::new(name_of(path), positions, indices, Some(normals))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn write_temp(name: &str, contents: &[u8]) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("sss-load-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::File::create(&path)
+            .unwrap()
+            .write_all(contents)
+            .unwrap();
+        path
+    }
+
+    const TET_OBJ: &str =
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+
+    #[test]
+    fn obj_tetrahedron() {
+        let mesh = load_mesh(&write_temp("tet.obj", TET_OBJ.as_bytes())).unwrap();
+        assert_eq!(mesh.indices.len(), 4);
+        assert!(mesh.topology().is_closed());
+    }
+
+    #[test]
+    fn bad_files_name_the_file() {
+        let nan = TET_OBJ.replace("v 1 0 0", "v nan 0 0");
+        let err = load_mesh(&write_temp("nan.obj", nan.as_bytes()))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("nan.obj") && err.contains("non-finite"),
+            "{err}"
+        );
+        let err = load_mesh(&write_temp("broken.gltf", b"{ not json"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("broken.gltf"), "{err}");
+        let err = load_mesh(&write_temp("x.stl", b"solid"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("x.stl") && err.contains("unsupported"),
+            "{err}"
+        );
+        let err = load_mesh(Path::new("/nonexistent/mesh.obj"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("/nonexistent/mesh.obj"), "{err}");
+    }
+
+    /// A binary .glb: a tetrahedron under a node scaled by 2.
+    #[test]
+    fn glb_tetrahedron_with_transform() {
+        let positions: [f32; 12] = [0., 0., 0., 1., 0., 0., 0., 1., 0., 0., 0., 1.];
+        let indices: [u16; 12] = [0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3];
+        let mut bin: Vec<u8> = positions.iter().flat_map(|v| v.to_le_bytes()).collect();
+        bin.extend(indices.iter().flat_map(|v| v.to_le_bytes()));
+        let mut json = format!(
+            r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],
+            "nodes":[{{"mesh":0,"scale":[2,2,2]}}],
+            "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],
+            "buffers":[{{"byteLength":{}}}],
+            "bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":48}},{{"buffer":0,"byteOffset":48,"byteLength":24}}],
+            "accessors":[{{"bufferView":0,"componentType":5126,"count":4,"type":"VEC3","min":[0,0,0],"max":[1,1,1]}},
+                         {{"bufferView":1,"componentType":5123,"count":12,"type":"SCALAR"}}]}}"#,
+            bin.len()
+        )
+        .into_bytes();
+        json.resize(json.len().next_multiple_of(4), b' ');
+        let mut glb = Vec::new();
+        let total = 12 + 8 + json.len() + 8 + bin.len();
+        for word in [
+            0x4654_6c67u32,
+            2,
+            total as u32,
+            json.len() as u32,
+            0x4e4f_534a,
+        ] {
+            glb.extend(word.to_le_bytes());
+        }
+        glb.extend(&json);
+        glb.extend((bin.len() as u32).to_le_bytes());
+        glb.extend(0x004e_4942u32.to_le_bytes());
+        glb.extend(&bin);
+        let mesh = load_mesh(&write_temp("tet.glb", &glb)).unwrap();
+        assert!(mesh.topology().is_closed());
+        assert!((mesh.area() - 4.0 * (1.5 + 3f64.sqrt() / 2.0)).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,12 @@
+//! Geometry: the triangle mesh, its loaders, BVH queries, area sampling and
+//! procedural closed shapes.
+
+pub mod bvh;
+pub mod load;
+pub mod mesh;
+pub mod procedural;
+pub mod sampling;
+
+pub use bvh::{Bvh, Hit};
+pub use mesh::{Topology, TriangleMesh};
+pub use sampling::SurfaceSampler;

@@ -1,0 +1,56 @@
+//! Atomic file output: nothing half-written survives a crash or a kill.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Runs `write` on a temporary sibling of `path`, then renames it into place
+/// (atomic on POSIX file systems). On failure the temporary file is removed.
+pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = temporary_sibling(path);
+    let result =
+        write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn temporary_sibling(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Writes a 2-D f32 array as .npy, atomically.
+pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: Vec<f32>) -> Result<()> {
+    let array = ndarray::Array2::from_shape_vec((rows, cols), data)
+        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+    write_atomically(path, |tmp| {
+        ndarray_npy::write_npy(tmp, &array)
+            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failed_write_leaves_nothing() {
+        let dir = std::env::temp_dir().join(format!("sss-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("out.bin");
+        let err = write_atomically(&path, |tmp| {
+            std::fs::write(tmp, b"partial").unwrap();
+            Err(Error::Other("interrupted".into()))
+        });
+        assert!(err.is_err());
+        assert!(!path.exists());
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        write_npy_f32(&path, 2, 3, vec![1.0; 6]).unwrap();
+        let back: ndarray::Array2<f32> = ndarray_npy::read_npy(&path).unwrap();
+        assert_eq!(back.shape(), &[2, 3]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

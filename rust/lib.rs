@@ -1,0 +1,14 @@
+//! Learned shape-adaptive subsurface scattering (Vicini, Koltun, Jakob 2019).
+//!
+//! Data flows one way: [`geometry`] -> [`descriptor`] (the local polynomial of
+//! section 4) -> tracer/dataset -> training -> model -> inference -> renderer.
+//! [`medium`] holds the material reparameterisation (Eqs. 12-16) that sets the
+//! descriptor's kernel size.
+
+pub mod descriptor;
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod medium;
+
+pub use error::{Error, Result};
