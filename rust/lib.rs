@@ -10,5 +10,7 @@ pub mod error;
 pub mod geometry;
 pub mod io;
 pub mod medium;
+pub mod trace;
+pub mod volpath;
 
 pub use error::{Error, Result};

@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use sss::descriptor::{FitOptions, VertexDescriptors};
 use sss::geometry::{load::load_mesh, procedural::Shape, TriangleMesh};
 use sss::medium::Medium;
+use sss::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::{Error, Result};
 
 #[derive(Parser)]
@@ -27,6 +28,8 @@ struct Cli {
 enum Command {
     /// Per-vertex polynomial shape descriptors of a mesh for one medium.
     Fit(FitArgs),
+    /// Run the volumetric random walk for one configuration and report what happened.
+    Trace(TraceArgs),
 }
 
 /// A mesh file (.obj, .gltf, .glb) or a procedural shape such as `sphere:r=1`.
@@ -132,6 +135,198 @@ fn fit(args: &FitArgs) -> Result<()> {
     Ok(())
 }
 
+#[derive(Args)]
+struct TraceArgs {
+    /// Infinite slab of this thickness (top face z = 0).
+    #[arg(long, group = "geometry")]
+    slab: Option<f64>,
+    /// Sphere of this radius (top point at the origin).
+    #[arg(long, group = "geometry")]
+    sphere: Option<f64>,
+    /// A procedural shape spec (see `sss fit --help`).
+    #[arg(long, group = "geometry")]
+    shape: Option<String>,
+    /// A closed mesh file (.obj, .gltf, .glb).
+    #[arg(long, group = "geometry")]
+    mesh: Option<PathBuf>,
+    /// Boundary the walk runs inside: the exact or fitted polynomial, or the mesh.
+    #[arg(long, value_enum, default_value_t = BoundaryArg::Poly)]
+    boundary: BoundaryArg,
+    #[arg(long)]
+    sigma_t: f64,
+    #[arg(long)]
+    albedo: f64,
+    #[arg(long, default_value_t = 0.0)]
+    g: f64,
+    /// Relative index of refraction (medium / outside).
+    #[arg(long, default_value_t = 1.0)]
+    eta: f64,
+    /// Beam angle from the -z axis, degrees.
+    #[arg(long, default_value_t = 0.0)]
+    theta: f64,
+    /// Spread entry points uniformly over the lit surface instead of one point.
+    #[arg(long)]
+    uniform: bool,
+    #[arg(long, default_value_t = 100_000)]
+    paths: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Tessellation of slab, sphere and procedural meshes.
+    #[arg(long, default_value_t = 128)]
+    resolution: u32,
+    /// Write exits (x, y, z, dx, dy, dz, bounces) as an n x 7 f32 .npy.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the numbers as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BoundaryArg {
+    Poly,
+    Mesh,
+}
+
+fn trace(args: &TraceArgs) -> Result<()> {
+    let shape = match (&args.slab, &args.sphere, &args.shape, &args.mesh) {
+        (Some(t), ..) => TraceShape::Slab {
+            thickness: positive("--slab", *t)?,
+        },
+        (_, Some(r), ..) => TraceShape::Sphere {
+            radius: positive("--sphere", *r)?,
+        },
+        (_, _, Some(spec), _) => TraceShape::Mesh(
+            MeshArg {
+                mesh: spec.clone(),
+                resolution: args.resolution,
+            }
+            .load()?,
+        ),
+        (_, _, _, Some(path)) => TraceShape::Mesh(load_mesh(path)?),
+        _ => {
+            return Err(Error::Other(
+                "give a shape: --slab, --sphere, --shape or --mesh".into(),
+            ))
+        }
+    };
+    if !(args.theta.is_finite() && args.theta.abs() < 90.0) {
+        return Err(Error::InvalidParameter {
+            name: "theta",
+            value: args.theta,
+            expected: "degrees in (-90, 90)",
+        });
+    }
+    let config = TraceConfig {
+        shape,
+        boundary: match args.boundary {
+            BoundaryArg::Poly => BoundaryKind::Poly,
+            BoundaryArg::Mesh => BoundaryKind::Mesh,
+        },
+        medium: Medium::new(args.sigma_t, args.albedo, args.g)?,
+        eta: args.eta,
+        incidence: Incidence {
+            theta: args.theta.to_radians(),
+            uniform: args.uniform,
+        },
+        paths: args.paths,
+        seed: args.seed,
+        resolution: args.resolution,
+    };
+    let stats = sss::trace::run(&config)?;
+    if args.json {
+        println!("{}", trace_json(&stats));
+    } else {
+        print_trace(&stats);
+    }
+    if let Some(out) = &args.out {
+        let data = stats
+            .exits
+            .iter()
+            .flat_map(|e| {
+                let (p, d) = (e.position.as_vec3(), e.direction.as_vec3());
+                [p.x, p.y, p.z, d.x, d.y, d.z, e.bounces as f32]
+            })
+            .collect();
+        sss::io::write_npy_f32(out, stats.exits.len(), 7, data)?;
+        if !args.json {
+            println!(
+                "wrote        {} ({} exits)",
+                out.display(),
+                stats.exits.len()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn positive(name: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            expected: "a finite value > 0",
+        })
+    }
+}
+
+fn trace_rows(stats: &TraceStats) -> [(&'static str, usize); 6] {
+    [
+        ("reflected", stats.reflected),
+        ("transmitted", stats.transmitted),
+        ("absorbed", stats.absorbed),
+        ("unscattered", stats.unscattered),
+        ("capped", stats.capped),
+        ("leaked", stats.leaked),
+    ]
+}
+
+fn print_trace(stats: &TraceStats) {
+    println!("paths        {}", stats.paths);
+    for (name, count) in trace_rows(stats) {
+        let (p, se) = stats.fraction(count);
+        println!("{name:<12} {p:.6} +- {se:.6}  ({count})");
+    }
+    if stats.side_exits > 0 {
+        println!("side exits   {} (slab box sides)", stats.side_exits);
+    }
+    if stats.rejected_entries > 0 {
+        println!(
+            "rejected     {} entries (beam met the back of the fitted polynomial)",
+            stats.rejected_entries
+        );
+    }
+    println!("mean bounces {:.3}", stats.mean_bounces());
+    println!(
+        "wall time    {:.3} s ({:.0} paths/s)",
+        stats.seconds,
+        stats.paths as f64 / stats.seconds
+    );
+}
+
+fn trace_json(stats: &TraceStats) -> String {
+    let mut fractions = serde_json::Map::new();
+    for (name, count) in trace_rows(stats) {
+        let (p, se) = stats.fraction(count);
+        fractions.insert(
+            name.into(),
+            serde_json::json!({ "count": count, "fraction": p, "stderr": se }),
+        );
+    }
+    serde_json::json!({
+        "paths": stats.paths,
+        "fractions": fractions,
+        "side_exits": stats.side_exits,
+        "rejected_entries": stats.rejected_entries,
+        "mean_bounces": stats.mean_bounces(),
+        "seconds": stats.seconds,
+        "paths_per_second": stats.paths as f64 / stats.seconds,
+    })
+    .to_string()
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(threads) = cli.threads {
@@ -145,6 +340,7 @@ fn main() -> ExitCode {
     }
     let result = match &cli.command {
         Command::Fit(args) => fit(args),
+        Command::Trace(args) => trace(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

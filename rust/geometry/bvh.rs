@@ -1,10 +1,16 @@
-//! Ray queries against a triangle mesh through an obvhs compressed wide BVH.
+//! Ray queries against a triangle mesh through an obvhs binary BVH.
+//!
+//! obvhs's compressed wide BVH (CWBVH) is faster but, in 0.4.0, loses hits that
+//! a random walk cannot afford: with a -0.0 direction component it misses
+//! everything, and a ray starting 2e-5 below a flat face of a box never reaches
+//! the leaf holding that face (both kept as tests below). Its binary BVH
+//! traverses both correctly.
 
 use std::time::Duration;
 
 use glam::{Vec3, Vec3A};
 use obvhs::{
-    cwbvh::{builder::build_cwbvh_from_tris, CwBvh},
+    bvh2::{builder::build_bvh2, Bvh2},
     ray::{Ray, RayHit},
     triangle::Triangle,
     BvhBuildParams,
@@ -26,7 +32,7 @@ pub struct Hit {
 /// A BVH over one mesh's triangles. Queries take an origin, a unit direction and a
 /// maximum distance; `t_min` guards against re-hitting the surface a ray starts on.
 pub struct Bvh {
-    bvh: CwBvh,
+    bvh: Bvh2,
     /// Triangles in BVH order, so a leaf's primitives are contiguous in memory.
     triangles: Vec<Triangle>,
 }
@@ -39,7 +45,7 @@ impl Bvh {
                 Triangle { v0, v1, v2 }
             })
             .collect();
-        let bvh = build_cwbvh_from_tris(
+        let bvh = build_bvh2(
             &source,
             BvhBuildParams::medium_build(),
             &mut Duration::default(),
@@ -60,7 +66,7 @@ impl Bvh {
         t_min: f32,
         t_max: f32,
     ) -> Option<Hit> {
-        let ray = obvhs_ray(origin, direction, t_min, t_max);
+        let ray = Ray::new(origin.into(), direction.into(), t_min, t_max);
         let shear = ShearedRay::new(origin, direction);
         let mut hit = RayHit::none();
         let mut barycentric = [0.0; 2];
@@ -85,7 +91,7 @@ impl Bvh {
 
     /// Whether anything lies on the ray within [t_min, t_max].
     pub fn any_hit(&self, origin: Vec3, direction: Vec3, t_min: f32, t_max: f32) -> bool {
-        let ray = obvhs_ray(origin, direction, t_min, t_max);
+        let ray = Ray::new(origin.into(), direction.into(), t_min, t_max);
         let shear = ShearedRay::new(origin, direction);
         !self
             .bvh
@@ -105,14 +111,6 @@ impl Bvh {
     pub fn segment_occluded(&self, a: Vec3, b: Vec3, t_min: f32) -> bool {
         unit_and_length(b - a).is_some_and(|(d, length)| self.any_hit(a, d, t_min, length - t_min))
     }
-}
-
-/// obvhs 0.4's wide-BVH traversal misses every hit when a direction component
-/// is -0.0 (its octant and its safe inverse disagree on the sign), so a ray along
-/// -z built as `-Vec3::Z` sees nothing. Adding +0.0 turns -0.0 into +0.0 and
-/// changes no other value.
-fn obvhs_ray(origin: Vec3, direction: Vec3, t_min: f32, t_max: f32) -> Ray {
-    Ray::new(origin.into(), (direction + Vec3::ZERO).into(), t_min, t_max)
 }
 
 fn unit_and_length(v: Vec3) -> Option<(Vec3, f32)> {
@@ -296,5 +294,40 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Two million rays from inside a wide, flat box all find its boundary, and
+    /// so does the ray that the wide BVH lost: 1.7e-5 below the top face, going up.
+    #[test]
+    fn no_ray_escapes_a_flat_box() {
+        let mesh = crate::geometry::procedural::Shape::Slab {
+            thickness: 1.0,
+            half_width: 50.0,
+        }
+        .mesh(8)
+        .unwrap();
+        let bvh = Bvh::new(&mesh);
+        let mut state = 1u64;
+        let mut next = |lo: f32, hi: f32| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            lo + (hi - lo) * ((state >> 40) as f32 / (1u64 << 24) as f32)
+        };
+        for _ in 0..2_000_000 {
+            let o = Vec3::new(next(-3.0, 3.0), next(-3.0, 3.0), next(-0.999, -0.001));
+            let d = Vec3::new(next(-1.0, 1.0), next(-1.0, 1.0), next(-1.0, 1.0));
+            let Some(d) = d.try_normalize() else { continue };
+            assert!(
+                bvh.closest_hit(o, d, 0.0, 1000.0).is_some(),
+                "escaped: {o} {d}"
+            );
+        }
+        let o = Vec3::new(1.676_356, -0.604_208, -1.733_314e-5);
+        let d = Vec3::new(-0.134_103_25, 0.831_929_8, 0.538_432_1);
+        let hit = bvh
+            .closest_hit(o, d, 0.0, 0.03)
+            .expect("hit just above the origin");
+        assert!((hit.t - 3.2e-5).abs() < 1e-6);
     }
 }

@@ -1,0 +1,439 @@
+//! A tracing experiment: a shape, a boundary, a medium and a beam, run for N
+//! paths and tallied. `sss trace` and the tracer's tests share this code, so
+//! what a user inspects is what is tested.
+
+use std::time::Instant;
+
+use glam::{DMat3, DVec3};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+
+use crate::descriptor::fit::{fit, FitOptions, PointCloud};
+use crate::descriptor::{frame_from_z, Cubic};
+use crate::error::{Error, Result};
+use crate::geometry::procedural::Shape;
+use crate::geometry::{Bvh, SurfaceSampler, TriangleMesh};
+use crate::medium::Medium;
+use crate::volpath::walk::enter;
+use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary, WalkMedium};
+
+/// What the light enters. Slab and sphere have their top point at the origin
+/// with outward normal +z; the slab spans -thickness < z < 0.
+pub enum TraceShape {
+    /// An infinite slab: exact as the polynomial z (z + T) / T, and a box of
+    /// half-width [`SLAB_HALF_WIDTH`] thicknesses as a mesh.
+    Slab { thickness: f64 },
+    /// A sphere centred at (0, 0, -R): exact as the quadric (|p - c|^2 - R^2) / 2R.
+    Sphere { radius: f64 },
+    /// A closed mesh; as a polynomial, the descriptor fitted at each entry point.
+    Mesh(TriangleMesh),
+}
+
+/// Half-width of the slab's box mesh, in slab thicknesses: wide enough that a
+/// negligible fraction of paths reaches the sides (reported as `side_exits`).
+pub const SLAB_HALF_WIDTH: f64 = 50.0;
+
+/// Which boundary the walk runs inside.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoundaryKind {
+    Poly,
+    Mesh,
+}
+
+/// A collimated beam at `theta` radians from -z (in the xz-plane), entering at
+/// the shape's top point or uniformly by area over the beam-facing surface
+/// (for the slab: its top face).
+#[derive(Clone, Copy, Debug)]
+pub struct Incidence {
+    pub theta: f64,
+    pub uniform: bool,
+}
+
+impl Incidence {
+    pub fn direction(&self) -> DVec3 {
+        DVec3::new(self.theta.sin(), 0.0, -self.theta.cos())
+    }
+}
+
+pub struct TraceConfig {
+    pub shape: TraceShape,
+    pub boundary: BoundaryKind,
+    pub medium: Medium,
+    pub eta: f64,
+    pub incidence: Incidence,
+    pub paths: usize,
+    pub seed: u64,
+    /// Tessellation of the slab and sphere meshes.
+    pub resolution: u32,
+}
+
+/// One recorded exit, in world space.
+#[derive(Clone, Copy, Debug)]
+pub struct ExitRecord {
+    pub entry: DVec3,
+    pub position: DVec3,
+    pub direction: DVec3,
+    pub bounces: u32,
+}
+
+/// Counts over all paths. Every path lands in exactly one of reflected,
+/// transmitted, absorbed, unscattered, capped, leaked.
+#[derive(Clone, Debug, Default)]
+pub struct TraceStats {
+    pub paths: usize,
+    pub reflected: usize,
+    pub transmitted: usize,
+    pub absorbed: usize,
+    pub unscattered: usize,
+    pub capped: usize,
+    pub leaked: usize,
+    /// Slab mesh only: exits through the box's sides (also counted by height).
+    pub side_exits: usize,
+    /// Entries skipped because the beam met the back of the fitted polynomial.
+    pub rejected_entries: usize,
+    /// Scattering vertices summed over all paths.
+    pub bounces: u64,
+    pub exits: Vec<ExitRecord>,
+    pub seconds: f64,
+}
+
+impl TraceStats {
+    /// Fraction of paths and its standard error sqrt(p (1 - p) / N).
+    pub fn fraction(&self, count: usize) -> (f64, f64) {
+        let n = self.paths.max(1) as f64;
+        let p = count as f64 / n;
+        (p, (p * (1.0 - p) / n).sqrt())
+    }
+
+    pub fn mean_bounces(&self) -> f64 {
+        self.bounces as f64 / self.paths.max(1) as f64
+    }
+
+    fn merge(mut self, other: TraceStats) -> TraceStats {
+        self.paths += other.paths;
+        self.reflected += other.reflected;
+        self.transmitted += other.transmitted;
+        self.absorbed += other.absorbed;
+        self.unscattered += other.unscattered;
+        self.capped += other.capped;
+        self.leaked += other.leaked;
+        self.side_exits += other.side_exits;
+        self.rejected_entries += other.rejected_entries;
+        self.bounces += other.bounces;
+        self.exits.extend(other.exits);
+        self
+    }
+}
+
+/// Paths per independently seeded chunk: results do not depend on thread count.
+const CHUNK: usize = 1024;
+
+/// Where a path starts: world entry point, and the walk's boundary, start point,
+/// direction and the map of its coordinates back to world space.
+struct Entry {
+    world_point: DVec3,
+    start: DVec3,
+    direction: DVec3,
+    /// world = origin + scale * rotation * local
+    origin: DVec3,
+    scale: f64,
+    rotation: DMat3,
+    poly: Option<Cubic>,
+}
+
+/// Everything built once per experiment.
+struct Prepared {
+    mesh: TriangleMesh,
+    bvh: Bvh,
+    sampler: SurfaceSampler,
+    /// Analytic polynomial (slab, sphere) in world coordinates.
+    exact_poly: Option<Cubic>,
+    /// Point cloud for descriptor fits (mesh shapes with the poly boundary).
+    cloud: Option<(PointCloud, f64)>,
+    slab_thickness: Option<f64>,
+}
+
+fn prepare(config: &TraceConfig) -> Result<Prepared> {
+    let (mesh, exact_poly, slab_thickness) = match &config.shape {
+        TraceShape::Slab { thickness } => {
+            let t = *thickness;
+            let mut c = [0.0; 20];
+            c[3] = 1.0;
+            c[9] = 1.0 / t;
+            let mesh = Shape::Slab {
+                thickness: t as f32,
+                half_width: (SLAB_HALF_WIDTH * t) as f32,
+            }
+            .mesh(config.resolution.min(8))?;
+            (mesh, Some(Cubic(c)), Some(t))
+        }
+        TraceShape::Sphere { radius } => {
+            let r = *radius;
+            let mut c = [0.0; 20];
+            c[3] = 1.0;
+            for k in [4, 7, 9] {
+                c[k] = 0.5 / r;
+            }
+            let mesh = Shape::Sphere { radius: r as f32 }
+                .mesh(config.resolution)?
+                .transformed(glam::Affine3A::from_translation(glam::Vec3::new(
+                    0.0, 0.0, -r as f32,
+                )));
+            (mesh, Some(Cubic(c)), None)
+        }
+        TraceShape::Mesh(mesh) => (mesh.clone(), None, None),
+    };
+    mesh.require_closed()?;
+    let cloud = match (config.boundary, exact_poly) {
+        (BoundaryKind::Poly, None) => {
+            let sigma_n = config.medium.sigma_n();
+            Some((PointCloud::sample(&mesh, sigma_n, config.seed)?, sigma_n))
+        }
+        _ => None,
+    };
+    Ok(Prepared {
+        bvh: Bvh::new(&mesh),
+        sampler: SurfaceSampler::new(&mesh),
+        mesh,
+        exact_poly,
+        cloud,
+        slab_thickness,
+    })
+}
+
+impl Prepared {
+    /// A world entry point and outward normal for the beam, or None (rejected).
+    fn entry_point(&self, incidence: &Incidence, rng: &mut Pcg64Mcg) -> Option<(DVec3, DVec3)> {
+        let d = incidence.direction();
+        if !incidence.uniform {
+            if self.exact_poly.is_some() {
+                return Some((DVec3::ZERO, DVec3::Z));
+            }
+            let (lo, hi) = self.mesh.bounds();
+            let centre = ((lo + hi) * 0.5).as_dvec3();
+            let reach = f64::from((hi - lo).length()) * 2.0;
+            let hit = self.bvh.closest_hit(
+                (centre - d * reach).as_vec3(),
+                d.as_vec3(),
+                0.0,
+                f32::INFINITY,
+            )?;
+            let n = self.mesh.face_normal(hit.face as usize).as_dvec3();
+            return Some((hit.point.as_dvec3(), n));
+        }
+        for _ in 0..1000 {
+            if let Some(t) = self.slab_thickness {
+                let w = SLAB_HALF_WIDTH * t * 0.5;
+                return Some((
+                    DVec3::new(rng.random_range(-w..w), rng.random_range(-w..w), 0.0),
+                    DVec3::Z,
+                ));
+            }
+            let s = self
+                .sampler
+                .sample(&self.mesh, [rng.random(), rng.random(), rng.random()]);
+            let n = self.mesh.face_normal(s.face as usize).as_dvec3();
+            if n.dot(d) < 0.0 {
+                // Unoccluded from the beam's side: nothing between the point and the source.
+                let p = s.position.as_dvec3();
+                let far = p - d
+                    * f64::from(
+                        self.mesh.bounds().1.length() + self.mesh.bounds().0.length() + 1.0,
+                    )
+                    * 4.0;
+                if !self.bvh.segment_occluded(p.as_vec3(), far.as_vec3(), 1e-4) {
+                    return Some((p, n));
+                }
+            }
+        }
+        None
+    }
+
+    fn entry(&self, config: &TraceConfig, rng: &mut Pcg64Mcg) -> Result<Option<Entry>> {
+        let d = config.incidence.direction();
+        let Some((x, n)) = self.entry_point(&config.incidence, rng) else {
+            return Ok(None);
+        };
+        match (config.boundary, self.exact_poly, &self.cloud) {
+            (BoundaryKind::Mesh, _, _) => {
+                let direction = enter(d, n, config.eta)?;
+                Ok(Some(Entry {
+                    world_point: x,
+                    start: MeshBoundary::new(&self.mesh, &self.bvh).entry_point(x, n),
+                    direction,
+                    origin: DVec3::ZERO,
+                    scale: 1.0,
+                    rotation: DMat3::IDENTITY,
+                    poly: None,
+                }))
+            }
+            (BoundaryKind::Poly, Some(poly), _) => {
+                let direction = enter(d, n, config.eta)?;
+                Ok(Some(Entry {
+                    world_point: x,
+                    start: x + direction * 1e-9,
+                    direction,
+                    origin: DVec3::ZERO,
+                    scale: 1.0,
+                    rotation: DMat3::IDENTITY,
+                    poly: Some(poly),
+                }))
+            }
+            (BoundaryKind::Poly, None, Some((cloud, sigma_n))) => {
+                // Fit in world orientation, refract about the polynomial's own
+                // normal, then rotate the fit into the frame whose z is the
+                // refracted direction: the walk starts exactly on P = 0 going in.
+                let world = fit(cloud, x, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly;
+                let Some(n_poly) = world.gradient(DVec3::ZERO).try_normalize() else {
+                    return Ok(None);
+                };
+                if d.dot(n_poly) >= 0.0 {
+                    return Ok(None);
+                }
+                let refracted = enter(d, n_poly, config.eta)?;
+                let world_from_local = frame_from_z(refracted);
+                Ok(Some(Entry {
+                    world_point: x,
+                    start: DVec3::Z * 1e-9,
+                    direction: DVec3::Z,
+                    origin: x,
+                    scale: *sigma_n,
+                    rotation: world_from_local,
+                    poly: Some(world.rotated(world_from_local)),
+                }))
+            }
+            (BoundaryKind::Poly, None, None) => {
+                unreachable!("a point cloud is built for fitted polynomials")
+            }
+        }
+    }
+}
+
+/// Runs the experiment.
+pub fn run(config: &TraceConfig) -> Result<TraceStats> {
+    if config.paths == 0 {
+        return Err(Error::Other("--paths must be at least 1".into()));
+    }
+    crate::error::check_range(
+        "eta",
+        config.eta,
+        1.0,
+        4.0,
+        "a relative index of refraction in [1, 4]",
+    )?;
+    let start = Instant::now();
+    let prepared = prepare(config)?;
+    let chunks = config.paths.div_ceil(CHUNK);
+    let mut stats = (0..chunks)
+        .into_par_iter()
+        .map(|c| {
+            let mut rng = Pcg64Mcg::seed_from_u64(
+                config.seed ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+            );
+            let n = CHUNK.min(config.paths - c * CHUNK);
+            run_chunk(config, &prepared, n, &mut rng)
+        })
+        .try_reduce(TraceStats::default, |a, b| Ok(a.merge(b)))?;
+    stats.seconds = start.elapsed().as_secs_f64();
+    Ok(stats)
+}
+
+fn run_chunk(
+    config: &TraceConfig,
+    prepared: &Prepared,
+    n: usize,
+    rng: &mut Pcg64Mcg,
+) -> Result<TraceStats> {
+    let mut stats = TraceStats::default();
+    let mesh_boundary = MeshBoundary::new(&prepared.mesh, &prepared.bvh);
+    for _ in 0..n {
+        stats.paths += 1;
+        let Some(entry) = prepared.entry(config, rng)? else {
+            stats.rejected_entries += 1;
+            stats.paths -= 1;
+            continue;
+        };
+        let outcome = match entry.poly {
+            Some(poly) => {
+                let medium = walk_medium(config, entry.scale)?;
+                trace_path(
+                    &PolyBoundary { poly },
+                    &medium,
+                    entry.start,
+                    entry.direction,
+                    rng,
+                )
+            }
+            None => trace_path(
+                &mesh_boundary,
+                &walk_medium(config, 1.0)?,
+                entry.start,
+                entry.direction,
+                rng,
+            ),
+        };
+        tally(
+            &mut stats,
+            outcome,
+            &entry,
+            prepared.slab_thickness,
+            config.boundary,
+        );
+    }
+    Ok(stats)
+}
+
+fn walk_medium(config: &TraceConfig, scale: f64) -> Result<WalkMedium> {
+    WalkMedium::new(
+        config.medium.sigma_t * scale,
+        config.medium.albedo,
+        config.medium.g,
+        config.eta,
+    )
+}
+
+fn tally(
+    stats: &mut TraceStats,
+    outcome: PathOutcome,
+    entry: &Entry,
+    slab: Option<f64>,
+    boundary: BoundaryKind,
+) {
+    match outcome {
+        PathOutcome::Exit {
+            position,
+            direction,
+            bounces,
+        } => {
+            stats.bounces += u64::from(bounces);
+            let position = entry.origin + entry.scale * (entry.rotation * position);
+            let direction = entry.rotation * direction;
+            match slab {
+                Some(t) if position.z < -0.5 * t => stats.transmitted += 1,
+                _ => stats.reflected += 1,
+            }
+            if let (Some(t), BoundaryKind::Mesh) = (slab, boundary) {
+                if position.z > -t * (1.0 - 1e-3) && position.z < -t * 1e-3 {
+                    stats.side_exits += 1;
+                }
+            }
+            stats.exits.push(ExitRecord {
+                entry: entry.world_point,
+                position,
+                direction,
+                bounces,
+            });
+        }
+        PathOutcome::Absorbed { bounces } => {
+            stats.bounces += u64::from(bounces);
+            stats.absorbed += 1;
+        }
+        PathOutcome::Unscattered => stats.unscattered += 1,
+        PathOutcome::Capped => {
+            stats.bounces += u64::from(crate::volpath::MAX_BOUNCES);
+            stats.capped += 1;
+        }
+        PathOutcome::Leaked => stats.leaked += 1,
+    }
+}

@@ -1,0 +1,135 @@
+//! The medium core: one path of the volumetric random walk.
+//!
+//! Exponential free flights in a homogeneous medium, Henyey-Greenstein
+//! scattering, Russian roulette by the albedo at every scattering vertex (so
+//! every recorded exit has weight one), and a smooth dielectric boundary that
+//! reflects with the exact Fresnel probability (total internal reflection
+//! included) and otherwise refracts out. Internal reflections record nothing;
+//! a path that leaves without having scattered is dropped, as in the paper.
+
+use glam::DVec3;
+use rand::Rng;
+
+use super::boundary::{Boundary, Flight};
+use super::fresnel::{fresnel_dielectric, reflect, refract};
+use super::phase::hg_sample;
+use crate::error::{check_range, Error, Result};
+
+/// Scattering vertices (and, separately, internal reflections) after which a
+/// path is abandoned and reported as capped.
+pub const MAX_BOUNCES: u32 = 10_000;
+
+/// The medium as the walk sees it, in the boundary's own length unit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WalkMedium {
+    /// Extinction per unit length of the boundary's coordinates.
+    pub sigma_t: f64,
+    pub albedo: f64,
+    pub g: f64,
+    /// Relative index of refraction, medium over outside (1 = index matched).
+    pub eta: f64,
+}
+
+impl WalkMedium {
+    /// Validates the parameters (eta in [1, 4], the others as [`crate::medium::Medium`]).
+    pub fn new(sigma_t: f64, albedo: f64, g: f64, eta: f64) -> Result<Self> {
+        let m = crate::medium::Medium::new(sigma_t, albedo, g)?;
+        check_range(
+            "eta",
+            eta,
+            1.0,
+            4.0,
+            "a relative index of refraction in [1, 4]",
+        )?;
+        Ok(WalkMedium {
+            sigma_t: m.sigma_t,
+            albedo: m.albedo,
+            g: m.g,
+            eta,
+        })
+    }
+}
+
+/// How one path ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PathOutcome {
+    /// Refracted out at `position` with outgoing direction `direction`.
+    Exit {
+        position: DVec3,
+        direction: DVec3,
+        bounces: u32,
+    },
+    /// Killed by Russian roulette (absorption) at a scattering vertex.
+    Absorbed { bounces: u32 },
+    /// Left the medium without scattering: dropped.
+    Unscattered,
+    /// Hit [`MAX_BOUNCES`].
+    Capped,
+    /// Found itself outside the medium (broken geometry or lost precision).
+    Leaked,
+}
+
+/// Refracts an incident propagation direction `d` into the medium through a
+/// surface with outward unit normal `n` (d . n < 0): Snell's law, no Fresnel
+/// reflection (the BSSRDF's entry term is applied by its caller).
+pub fn enter(d: DVec3, n: DVec3, eta: f64) -> Result<DVec3> {
+    if d.dot(n) >= 0.0 {
+        return Err(Error::Other(format!(
+            "incident direction {d} does not point into the surface (normal {n})"
+        )));
+    }
+    // Going into the denser side, Snell always has a solution.
+    Ok(refract(d, n, 1.0 / eta).expect("refraction into a denser medium"))
+}
+
+/// Runs one path from `start` (strictly inside) along unit `direction`.
+pub fn trace_path<B: Boundary, R: Rng>(
+    boundary: &B,
+    medium: &WalkMedium,
+    start: DVec3,
+    direction: DVec3,
+    rng: &mut R,
+) -> PathOutcome {
+    let (mut p, mut d) = (start, direction);
+    let (mut bounces, mut reflections) = (0u32, 0u32);
+    loop {
+        // Free flight: t = -ln(1 - u) / sigma_t, finite since 1 - u is in (0, 1].
+        let t = -(1.0 - rng.random::<f64>()).ln() / medium.sigma_t;
+        match boundary.exit(p, d, t) {
+            Flight::Leaked => return PathOutcome::Leaked,
+            Flight::Crossing(hit) => {
+                let cos_i = d.dot(hit.normal);
+                if rng.random::<f64>() < fresnel_dielectric(cos_i, medium.eta) {
+                    reflections += 1;
+                    if reflections > MAX_BOUNCES {
+                        return PathOutcome::Capped;
+                    }
+                    d = reflect(d, hit.normal);
+                    p = hit.inside;
+                    continue;
+                }
+                if bounces == 0 {
+                    return PathOutcome::Unscattered;
+                }
+                // Fresnel < 1 here, so the refraction exists.
+                let out = refract(d, -hit.normal, medium.eta).unwrap_or(d);
+                return PathOutcome::Exit {
+                    position: hit.point,
+                    direction: out,
+                    bounces,
+                };
+            }
+            Flight::Inside(t) => {
+                p += d * t;
+                bounces += 1;
+                if bounces > MAX_BOUNCES {
+                    return PathOutcome::Capped;
+                }
+                if rng.random::<f64>() >= medium.albedo {
+                    return PathOutcome::Absorbed { bounces };
+                }
+                d = hg_sample(d, medium.g, [rng.random(), rng.random()]);
+            }
+        }
+    }
+}
