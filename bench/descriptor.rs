@@ -17,9 +17,7 @@ fn bench_mesh() -> TriangleMesh {
         Ok(mesh) => mesh,
         Err(e) => {
             eprintln!("{e}; benchmarking a procedural sphere instead");
-            Shape::Sphere { radius: 250.0 }
-                .mesh(160)
-                .expect("procedural sphere")
+            Shape::Sphere { radius: 250.0 }.mesh(160).expect("procedural sphere")
         }
     }
 }
@@ -33,16 +31,9 @@ fn precompute(c: &mut Criterion) {
     group.throughput(Throughput::Elements(mesh.positions.len() as u64));
     for fraction in [250.0, 25.0] {
         let sigma_n = extent / fraction;
-        group.bench_with_input(
-            BenchmarkId::new("extent_over_sigma_n", fraction),
-            &sigma_n,
-            |b, &s| {
-                b.iter(|| {
-                    VertexDescriptors::precompute(&mesh, s, &FitOptions::PAPER, 1)
-                        .expect("precompute")
-                })
-            },
-        );
+        group.bench_with_input(BenchmarkId::new("extent_over_sigma_n", fraction), &sigma_n, |b, &s| {
+            b.iter(|| VertexDescriptors::precompute(&mesh, s, &FitOptions::PAPER, 1).expect("precompute"))
+        });
     }
     group.finish();
 }

@@ -7,10 +7,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{mesh}: vertex {vertex} has a non-finite coordinate {value:?}")]
@@ -67,20 +64,10 @@ impl Error {
 }
 
 /// Checks that `value` is finite and within `[lo, hi]`.
-pub fn check_range(
-    name: &'static str,
-    value: f64,
-    lo: f64,
-    hi: f64,
-    expected: &'static str,
-) -> Result<f64> {
+pub fn check_range(name: &'static str, value: f64, lo: f64, hi: f64, expected: &'static str) -> Result<f64> {
     if value.is_finite() && value >= lo && value <= hi {
         Ok(value)
     } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            expected,
-        })
+        Err(Error::InvalidParameter { name, value, expected })
     }
 }

@@ -8,8 +8,7 @@ use crate::error::{Error, Result};
 /// (atomic on POSIX file systems). On failure the temporary file is removed.
 pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let tmp = temporary_sibling(path);
-    let result =
-        write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -27,8 +26,7 @@ pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: Vec<f32>) -> R
     let array = ndarray::Array2::from_shape_vec((rows, cols), data)
         .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
     write_atomically(path, |tmp| {
-        ndarray_npy::write_npy(tmp, &array)
-            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+        ndarray_npy::write_npy(tmp, &array).map_err(|e| Error::Other(format!("{}: {e}", path.display())))
     })
 }
 

@@ -177,9 +177,7 @@ fn prepare(config: &TraceConfig) -> Result<Prepared> {
             }
             let mesh = Shape::Sphere { radius: r as f32 }
                 .mesh(config.resolution)?
-                .transformed(glam::Affine3A::from_translation(glam::Vec3::new(
-                    0.0, 0.0, -r as f32,
-                )));
+                .transformed(glam::Affine3A::from_translation(glam::Vec3::new(0.0, 0.0, -r as f32)));
             (mesh, Some(Cubic(c)), None)
         }
         TraceShape::Mesh(mesh) => (mesh.clone(), None, None),
@@ -213,12 +211,9 @@ impl Prepared {
             let (lo, hi) = self.mesh.bounds();
             let centre = ((lo + hi) * 0.5).as_dvec3();
             let reach = f64::from((hi - lo).length()) * 2.0;
-            let hit = self.bvh.closest_hit(
-                (centre - d * reach).as_vec3(),
-                d.as_vec3(),
-                0.0,
-                f32::INFINITY,
-            )?;
+            let hit = self
+                .bvh
+                .closest_hit((centre - d * reach).as_vec3(), d.as_vec3(), 0.0, f32::INFINITY)?;
             let n = self.mesh.face_normal(hit.face as usize).as_dvec3();
             return Some((hit.point.as_dvec3(), n));
         }
@@ -237,11 +232,7 @@ impl Prepared {
             if n.dot(d) < 0.0 {
                 // Unoccluded from the beam's side: nothing between the point and the source.
                 let p = s.position.as_dvec3();
-                let far = p - d
-                    * f64::from(
-                        self.mesh.bounds().1.length() + self.mesh.bounds().0.length() + 1.0,
-                    )
-                    * 4.0;
+                let far = p - d * f64::from(self.mesh.bounds().1.length() + self.mesh.bounds().0.length() + 1.0) * 4.0;
                 if !self.bvh.segment_occluded(p.as_vec3(), far.as_vec3(), 1e-4) {
                     return Some((p, n));
                 }
@@ -315,22 +306,14 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
     if config.paths == 0 {
         return Err(Error::Other("--paths must be at least 1".into()));
     }
-    crate::error::check_range(
-        "eta",
-        config.eta,
-        1.0,
-        4.0,
-        "a relative index of refraction in [1, 4]",
-    )?;
+    crate::error::check_range("eta", config.eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
     let start = Instant::now();
     let prepared = prepare(config)?;
     let chunks = config.paths.div_ceil(CHUNK);
     let mut stats = (0..chunks)
         .into_par_iter()
         .map(|c| {
-            let mut rng = Pcg64Mcg::seed_from_u64(
-                config.seed ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
-            );
+            let mut rng = Pcg64Mcg::seed_from_u64(config.seed ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
             let n = CHUNK.min(config.paths - c * CHUNK);
             run_chunk(config, &prepared, n, &mut rng)
         })
@@ -339,12 +322,7 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
     Ok(stats)
 }
 
-fn run_chunk(
-    config: &TraceConfig,
-    prepared: &Prepared,
-    n: usize,
-    rng: &mut Pcg64Mcg,
-) -> Result<TraceStats> {
+fn run_chunk(config: &TraceConfig, prepared: &Prepared, n: usize, rng: &mut Pcg64Mcg) -> Result<TraceStats> {
     let mut stats = TraceStats::default();
     let mesh_boundary = MeshBoundary::new(&prepared.mesh, &prepared.bvh);
     for _ in 0..n {
@@ -357,13 +335,7 @@ fn run_chunk(
         let outcome = match entry.poly {
             Some(poly) => {
                 let medium = walk_medium(config, entry.scale)?;
-                trace_path(
-                    &PolyBoundary { poly },
-                    &medium,
-                    entry.start,
-                    entry.direction,
-                    rng,
-                )
+                trace_path(&PolyBoundary { poly }, &medium, entry.start, entry.direction, rng)
             }
             None => trace_path(
                 &mesh_boundary,
@@ -373,13 +345,7 @@ fn run_chunk(
                 rng,
             ),
         };
-        tally(
-            &mut stats,
-            outcome,
-            &entry,
-            prepared.slab_thickness,
-            config.boundary,
-        );
+        tally(&mut stats, outcome, &entry, prepared.slab_thickness, config.boundary);
     }
     Ok(stats)
 }
@@ -393,13 +359,7 @@ fn walk_medium(config: &TraceConfig, scale: f64) -> Result<WalkMedium> {
     )
 }
 
-fn tally(
-    stats: &mut TraceStats,
-    outcome: PathOutcome,
-    entry: &Entry,
-    slab: Option<f64>,
-    boundary: BoundaryKind,
-) {
+fn tally(stats: &mut TraceStats, outcome: PathOutcome, entry: &Entry, slab: Option<f64>, boundary: BoundaryKind) {
     match outcome {
         PathOutcome::Exit {
             position,

@@ -18,9 +18,7 @@ fn sphere_cloud(radius: f64, sigma_n: f64, seed: u64) -> PointCloud {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let area = 4.0 * std::f64::consts::PI * radius * radius;
     let m = sss::descriptor::fit::point_count(area, sigma_n);
-    let dirs: Vec<DVec3> = (0..m + 32)
-        .map(|_| uniform_sphere_direction(&mut rng))
-        .collect();
+    let dirs: Vec<DVec3> = (0..m + 32).map(|_| uniform_sphere_direction(&mut rng)).collect();
     let global = dirs[m..].iter().map(|&d| (d * radius, d)).collect();
     PointCloud::from_points(
         dirs[..m].iter().map(|&d| d * radius).collect(),
@@ -55,10 +53,7 @@ fn sphere_zero_set_and_normal() {
             let x = n * radius;
             let f = fit(&cloud, x, sigma_n, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
             let angle = f.poly.gradient(DVec3::ZERO).angle_between(n).to_degrees();
-            assert!(
-                angle < 1.0,
-                "R/sigma_n = {ratio}: normal off by {angle} degrees"
-            );
+            assert!(angle < 1.0, "R/sigma_n = {ratio}: normal off by {angle} degrees");
             let mut worst: f64 = 0.0;
             for _ in 0..200 {
                 // A point on the sphere within 1 sigma_n of x.
@@ -89,9 +84,7 @@ fn plane_is_linear() {
         glam::Vec3::new(s, s, 0.0),
         glam::Vec3::new(-s, s, 0.0),
     ];
-    let mesh =
-        sss::geometry::TriangleMesh::new("plane", positions, vec![[0, 1, 2], [0, 2, 3]], None)
-            .unwrap();
+    let mesh = sss::geometry::TriangleMesh::new("plane", positions, vec![[0, 1, 2], [0, 2, 3]], None).unwrap();
     let sigma_n = 1.0;
     let cloud = PointCloud::sample(&mesh, sigma_n, 3).unwrap();
     for x in [DVec3::ZERO, DVec3::new(10.0, -7.0, 0.0)] {
@@ -149,10 +142,7 @@ fn thin_slab_shows_both_faces() {
     let samples: Vec<f64> = (-20..20)
         .map(|i| f.poly.eval(DVec3::new(0.0, 0.0, (i as f64 + 0.5) * 0.1)))
         .collect();
-    let changes = samples
-        .windows(2)
-        .filter(|w| w[0].signum() != w[1].signum())
-        .count();
+    let changes = samples.windows(2).filter(|w| w[0].signum() != w[1].signum()).count();
     assert_eq!(changes, 2, "{samples:?}");
     // The second root is the bottom face, one sigma_n below.
     let bottom = distance_to_zero_set(&f.poly, DVec3::new(0.0, 0.0, -0.9), DVec3::Z);
@@ -174,30 +164,15 @@ fn fit_is_invariant_under_rigid_motion() {
     let cloud = box_cloud(DVec3::new(2.0, 1.5, 1.0), 0.5, 13);
     for _ in 0..10 {
         let rotation = random_rotation(&mut rng);
-        let translation = DVec3::new(
-            rng.random_range(-50.0..50.0),
-            rng.random_range(-50.0..50.0),
-            7.0,
-        );
+        let translation = DVec3::new(rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0), 7.0);
         let moved = cloud.transformed(rotation, translation);
-        let x = DVec3::new(
-            rng.random_range(-1.9..1.9),
-            1.5,
-            rng.random_range(-0.9..0.9),
-        );
+        let x = DVec3::new(rng.random_range(-1.9..1.9), 1.5, rng.random_range(-0.9..0.9));
         let original = fit(&cloud, x, 0.5, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
         let x_moved = rotation * x + translation;
         let world = fit(&moved, x_moved, 0.5, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
         let back = world.poly.rotated(rotation);
         // Fitting the moved cloud directly in the original frame is the same.
-        let framed = fit(
-            &moved,
-            x_moved,
-            0.5,
-            rotation.transpose(),
-            &FitOptions::PAPER,
-        )
-        .unwrap();
+        let framed = fit(&moved, x_moved, 0.5, rotation.transpose(), &FitOptions::PAPER).unwrap();
         for k in 0..20 {
             assert!(
                 (back.0[k] - original.poly.0[k]).abs() < 1e-4,
@@ -219,19 +194,8 @@ fn degenerate_neighbourhoods_stay_finite() {
     let few: Vec<DVec3> = (0..5)
         .map(|i| DVec3::new(i as f64 * 0.3, 0.1 * i as f64, 0.0))
         .collect();
-    let cloud = PointCloud::from_points(
-        few,
-        vec![DVec3::Z; 5],
-        vec![(DVec3::new(30.0, 0.0, 0.0), DVec3::X); 32],
-    );
-    let f = fit(
-        &cloud,
-        DVec3::ZERO,
-        1.0,
-        DMat3::IDENTITY,
-        &FitOptions::PAPER,
-    )
-    .unwrap();
+    let cloud = PointCloud::from_points(few, vec![DVec3::Z; 5], vec![(DVec3::new(30.0, 0.0, 0.0), DVec3::X); 32]);
+    let f = fit(&cloud, DVec3::ZERO, 1.0, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
     assert_eq!(f.kernel_points, 5);
     assert!(finite(&f.poly) && f.pivot_ratio.is_finite());
     // No point at all in the kernel: only the regularisers speak.
@@ -246,31 +210,15 @@ fn degenerate_neighbourhoods_stay_finite() {
     assert_eq!(f.kernel_points, 0);
     assert!(finite(&f.poly));
     // Collinear points (coplanar in every plane through the line).
-    let line: Vec<DVec3> = (0..100)
-        .map(|i| DVec3::new(i as f64 * 0.02 - 1.0, 0.0, 0.0))
-        .collect();
+    let line: Vec<DVec3> = (0..100).map(|i| DVec3::new(i as f64 * 0.02 - 1.0, 0.0, 0.0)).collect();
     let cloud = PointCloud::from_points(line, vec![DVec3::Z; 100], vec![]);
-    let f = fit(
-        &cloud,
-        DVec3::ZERO,
-        1.0,
-        DMat3::IDENTITY,
-        &FitOptions::PAPER,
-    )
-    .unwrap();
+    let f = fit(&cloud, DVec3::ZERO, 1.0, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
     assert!(finite(&f.poly));
     assert!((f.poly.gradient(DVec3::ZERO) - DVec3::Z).length() < 1e-3);
     // Huge and tiny kernels against a unit sphere.
     for sigma_n in [1e4, 1e-3] {
         let cloud = sphere_cloud(1.0, sigma_n, 1);
-        let f = fit(
-            &cloud,
-            DVec3::Z,
-            sigma_n,
-            DMat3::IDENTITY,
-            &FitOptions::PAPER,
-        )
-        .unwrap();
+        let f = fit(&cloud, DVec3::Z, sigma_n, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
         assert!(finite(&f.poly), "sigma_n = {sigma_n}");
         assert!(
             f.poly.gradient(DVec3::ZERO).normalize().dot(DVec3::Z) > 0.99,
@@ -302,20 +250,13 @@ fn tessellated_sphere_through_precompute() {
     let mut rng = Pcg64Mcg::seed_from_u64(5);
     for ratio in [2.0, 10.0, 50.0] {
         let sigma_n = f64::from(radius) / ratio;
-        let descriptors =
-            VertexDescriptors::precompute(&mesh, sigma_n, &FitOptions::PAPER, 1).unwrap();
+        let descriptors = VertexDescriptors::precompute(&mesh, sigma_n, &FitOptions::PAPER, 1).unwrap();
         for _ in 0..20 {
             let s = sampler.sample(&mesh, [rng.random(), rng.random(), rng.random()]);
             let poly = descriptors.interpolate(&mesh, s.face, s.barycentric);
             let x = s.position.as_dvec3();
-            let angle = poly
-                .gradient(DVec3::ZERO)
-                .angle_between(x.normalize())
-                .to_degrees();
-            assert!(
-                angle < 1.0,
-                "R/sigma_n = {ratio}: normal off by {angle} degrees"
-            );
+            let angle = poly.gradient(DVec3::ZERO).angle_between(x.normalize()).to_degrees();
+            assert!(angle < 1.0, "R/sigma_n = {ratio}: normal off by {angle} degrees");
             for _ in 0..20 {
                 let q = loop {
                     let q = uniform_sphere_direction(&mut rng) * f64::from(radius);
@@ -324,10 +265,7 @@ fn tessellated_sphere_through_precompute() {
                     }
                 };
                 let d = distance_to_zero_set(&poly, (q - x) / sigma_n, q.normalize());
-                assert!(
-                    d < 5e-3,
-                    "R/sigma_n = {ratio}: zero set {d} sigma_n from the sphere"
-                );
+                assert!(d < 5e-3, "R/sigma_n = {ratio}: zero set {d} sigma_n from the sphere");
             }
         }
     }
@@ -347,18 +285,11 @@ fn shared_meshes_watertightness() {
             let path = entry.unwrap().path();
             let mesh = sss::geometry::load::load_mesh(&path).unwrap();
             let result = mesh.require_closed();
-            assert_eq!(
-                result.is_ok(),
-                closed,
-                "{}: {:?}",
-                path.display(),
-                mesh.topology()
-            );
+            assert_eq!(result.is_ok(), closed, "{}: {:?}", path.display(), mesh.topology());
             if let Err(e) = result {
                 let message = e.to_string();
                 assert!(
-                    message.contains("boundary edges")
-                        && message.contains(&*path.to_string_lossy()),
+                    message.contains("boundary edges") && message.contains(&*path.to_string_lossy()),
                     "{message}"
                 );
             }
@@ -386,10 +317,7 @@ fn needles_and_extreme_kernels_stay_finite() {
     assert!(needle.topology().is_closed());
     for sigma_n in [1e-7, 1e-3, 0.1, 1e3] {
         let d = VertexDescriptors::precompute(&needle, sigma_n, &FitOptions::PAPER, 2).unwrap();
-        assert!(
-            d.coeffs.iter().flatten().all(|c| c.is_finite()),
-            "sigma_n = {sigma_n}"
-        );
+        assert!(d.coeffs.iter().flatten().all(|c| c.is_finite()), "sigma_n = {sigma_n}");
         assert!(d.stats.mean_abs_value.is_finite() && d.stats.mean_normal_angle.is_finite());
     }
 }

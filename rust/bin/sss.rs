@@ -11,11 +11,7 @@ use sss::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::{Error, Result};
 
 #[derive(Parser)]
-#[command(
-    name = "sss",
-    version,
-    about = "Learned shape-adaptive subsurface scattering"
-)]
+#[command(name = "sss", version, about = "Learned shape-adaptive subsurface scattering")]
 struct Cli {
     /// Worker threads (default: all cores).
     #[arg(long, global = true)]
@@ -30,6 +26,8 @@ enum Command {
     Fit(FitArgs),
     /// Run the volumetric random walk for one configuration and report what happened.
     Trace(TraceArgs),
+    /// Generate the training set: polynomial-tracer exits and absorption per config.
+    GenData(GenDataArgs),
 }
 
 /// A mesh file (.obj, .gltf, .glb) or a procedural shape such as `sphere:r=1`.
@@ -204,11 +202,7 @@ fn trace(args: &TraceArgs) -> Result<()> {
             .load()?,
         ),
         (_, _, _, Some(path)) => TraceShape::Mesh(load_mesh(path)?),
-        _ => {
-            return Err(Error::Other(
-                "give a shape: --slab, --sphere, --shape or --mesh".into(),
-            ))
-        }
+        _ => return Err(Error::Other("give a shape: --slab, --sphere, --shape or --mesh".into())),
     };
     if !(args.theta.is_finite() && args.theta.abs() < 90.0) {
         return Err(Error::InvalidParameter {
@@ -250,11 +244,7 @@ fn trace(args: &TraceArgs) -> Result<()> {
             .collect();
         sss::io::write_npy_f32(out, stats.exits.len(), 7, data)?;
         if !args.json {
-            println!(
-                "wrote        {} ({} exits)",
-                out.display(),
-                stats.exits.len()
-            );
+            println!("wrote        {} ({} exits)", out.display(), stats.exits.len());
         }
     }
     Ok(())
@@ -327,13 +317,69 @@ fn trace_json(stats: &TraceStats) -> String {
     .to_string()
 }
 
+#[derive(Args)]
+struct GenDataArgs {
+    /// Number of incident configurations.
+    #[arg(long)]
+    configs: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder (resumes: finished shards are kept).
+    #[arg(long)]
+    out: PathBuf,
+    /// Add the closed meshes of this folder (OBJ/glTF) to the procedural shapes.
+    #[arg(long)]
+    meshes: Option<PathBuf>,
+    /// Exits recorded per config (K).
+    #[arg(long, default_value_t = 16)]
+    exits: usize,
+    /// Paths of the absorption estimate per config (N).
+    #[arg(long, default_value_t = 64)]
+    absorption_paths: usize,
+    /// Configs per shape instance.
+    #[arg(long, default_value_t = 64)]
+    configs_per_instance: usize,
+    /// Configs per shard (a multiple of --configs-per-instance).
+    #[arg(long, default_value_t = 8192)]
+    shard_configs: usize,
+}
+
+fn gen_data(args: &GenDataArgs) -> Result<()> {
+    let mut params = sss::dataset::GenParams::new(args.configs, args.seed);
+    params.exits_per_config = args.exits;
+    params.absorption_paths = args.absorption_paths;
+    params.configs_per_instance = args.configs_per_instance;
+    params.shard_configs = args.shard_configs;
+    if let Some(dir) = &args.meshes {
+        sss::dataset::add_mesh_dir(&mut params, dir)?;
+        for reason in &params.skipped_meshes {
+            eprintln!("skipped mesh: {reason}");
+        }
+        if params.meshes.is_empty() {
+            eprintln!(
+                "warning: {}: no usable closed mesh; procedural shapes only",
+                dir.display()
+            );
+        }
+    }
+    let start = std::time::Instant::now();
+    let shards = sss::dataset::generate(&params, &args.out)?;
+    let samples: usize = shards.iter().map(|s| s.samples).sum();
+    let configs: usize = shards.iter().map(|s| s.configs).sum();
+    let skipped: usize = shards.iter().map(|s| s.skipped_configs).sum();
+    println!(
+        "{}: {} shards, {configs} configs ({skipped} skipped), {samples} samples, {:.1} s",
+        args.out.display(),
+        shards.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(threads) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build_global()
-        {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global() {
             eprintln!("error: --threads {threads}: {e}");
             return ExitCode::FAILURE;
         }
@@ -341,6 +387,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Fit(args) => fit(args),
         Command::Trace(args) => trace(args),
+        Command::GenData(args) => gen_data(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

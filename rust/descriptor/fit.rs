@@ -97,11 +97,7 @@ impl PointCloud {
     }
 
     /// A cloud from explicit oriented points; `normals` must be unit length.
-    pub fn from_points(
-        points: Vec<DVec3>,
-        normals: Vec<DVec3>,
-        global: Vec<(DVec3, DVec3)>,
-    ) -> Self {
+    pub fn from_points(points: Vec<DVec3>, normals: Vec<DVec3>, global: Vec<(DVec3, DVec3)>) -> Self {
         assert_eq!(points.len(), normals.len());
         let points: Vec<[f64; 3]> = points.iter().map(|p| p.to_array()).collect();
         let tree = ImmutableKdTree::new_from_slice(&points).expect("k-d tree over finite points");
@@ -119,10 +115,7 @@ impl PointCloud {
         PointCloud::from_points(
             self.points.iter().map(|&p| map(DVec3::from(p))).collect(),
             self.normals.iter().map(|&n| rotation * n).collect(),
-            self.global
-                .iter()
-                .map(|&(p, n)| (map(p), rotation * n))
-                .collect(),
+            self.global.iter().map(|&(p, n)| (map(p), rotation * n)).collect(),
         )
     }
 
@@ -154,13 +147,7 @@ pub struct Fit {
 
 /// Fits P around `x` (scene units) with kernel size `sigma_n`; `local_from_world`
 /// rotates scene directions into the fitting frame (identity: world orientation).
-pub fn fit(
-    cloud: &PointCloud,
-    x: DVec3,
-    sigma_n: f64,
-    local_from_world: DMat3,
-    options: &FitOptions,
-) -> Result<Fit> {
+pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, options: &FitOptions) -> Result<Fit> {
     if !x.is_finite() {
         return Err(Error::Other(format!("fit centre {x} is not finite")));
     }
@@ -189,11 +176,8 @@ pub fn fit(
     for j in 3..N {
         normal.a[j][j] += options.ridge;
     }
-    let (solution, pivot_ratio) = solve_ldlt(normal.a, normal.rhs).ok_or_else(|| {
-        Error::Other(format!(
-            "descriptor fit at {x}: normal equations are singular"
-        ))
-    })?;
+    let (solution, pivot_ratio) = solve_ldlt(normal.a, normal.rhs)
+        .ok_or_else(|| Error::Other(format!("descriptor fit at {x}: normal equations are singular")))?;
     let mut c = [0.0; N_COEFFS];
     c[1..].copy_from_slice(&solution);
     let poly = Cubic(c);
@@ -306,9 +290,7 @@ fn solve_ldlt(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<([f64; N], f64)> 
         }
     }
     let pivots = (0..N).map(|i| a[i][i]);
-    let (lo, hi) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), d| {
-        (lo.min(d), hi.max(d))
-    });
+    let (lo, hi) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), d| (lo.min(d), hi.max(d)));
     b.iter().all(|v| v.is_finite()).then_some((b, hi / lo))
 }
 
@@ -319,13 +301,11 @@ mod tests {
     #[test]
     fn ldlt_solves_a_random_spd_system() {
         let mut rng = Pcg64Mcg::seed_from_u64(7);
-        let m: [[f64; N]; N] =
-            std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+        let m: [[f64; N]; N] = std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
         let mut a = [[0.0; N]; N];
         for i in 0..N {
             for j in 0..N {
-                a[i][j] =
-                    (0..N).map(|k| m[i][k] * m[j][k]).sum::<f64>() + if i == j { 0.1 } else { 0.0 };
+                a[i][j] = (0..N).map(|k| m[i][k] * m[j][k]).sum::<f64>() + if i == j { 0.1 } else { 0.0 };
             }
         }
         let x: [f64; N] = std::array::from_fn(|i| i as f64 - 9.0);

@@ -35,10 +35,7 @@ pub const EXPONENTS: [[u8; 3]; N_COEFFS] = [
 
 /// Coefficient index of x^a y^b z^c (a + b + c <= 3).
 fn index_of(e: [u8; 3]) -> usize {
-    EXPONENTS
-        .iter()
-        .position(|&x| x == e)
-        .expect("monomial of degree <= 3")
+    EXPONENTS.iter().position(|&x| x == e).expect("monomial of degree <= 3")
 }
 
 /// The monomials at p, in coefficient order.
@@ -190,11 +187,7 @@ pub struct FrameChange(pub [[f64; N_COEFFS]; N_COEFFS]);
 
 impl FrameChange {
     pub fn new(old_from_new: DMat3) -> Self {
-        let rows = [
-            old_from_new.row(0),
-            old_from_new.row(1),
-            old_from_new.row(2),
-        ];
+        let rows = [old_from_new.row(0), old_from_new.row(1), old_from_new.row(2)];
         let mut t = [[0.0; N_COEFFS]; N_COEFFS];
         for (k, e) in EXPONENTS.iter().enumerate() {
             let mut poly = [0.0; N_COEFFS];
@@ -246,10 +239,7 @@ mod tests {
             rng.random_range(-1.0..1.0),
             rng.random_range(-1.0..1.0),
         );
-        DMat3::from_axis_angle(
-            axis.normalize(),
-            rng.random_range(0.0..std::f64::consts::TAU),
-        )
+        DMat3::from_axis_angle(axis.normalize(), rng.random_range(0.0..std::f64::consts::TAU))
     }
 
     #[test]

@@ -43,12 +43,7 @@ pub struct PrecomputeStats {
 
 impl VertexDescriptors {
     /// Fits every vertex of `mesh` in parallel, with a progress bar on a terminal.
-    pub fn precompute(
-        mesh: &TriangleMesh,
-        sigma_n: f64,
-        options: &FitOptions,
-        seed: u64,
-    ) -> Result<Self> {
+    pub fn precompute(mesh: &TriangleMesh, sigma_n: f64, options: &FitOptions, seed: u64) -> Result<Self> {
         let start = Instant::now();
         let cloud = PointCloud::sample(mesh, sigma_n, seed)?;
         let bar = ProgressBar::new(mesh.positions.len() as u64).with_style(
@@ -93,15 +88,8 @@ impl VertexDescriptors {
 
     /// The interpolated fit in the frame whose axes (columns of `world_from_local`,
     /// orthonormal) are given in world space, e.g. z along the refracted direction.
-    pub fn in_frame(
-        &self,
-        mesh: &TriangleMesh,
-        face: u32,
-        barycentric: [f32; 2],
-        world_from_local: DMat3,
-    ) -> Cubic {
-        self.interpolate(mesh, face, barycentric)
-            .rotated(world_from_local)
+    pub fn in_frame(&self, mesh: &TriangleMesh, face: u32, barycentric: [f32; 2], world_from_local: DMat3) -> Cubic {
+        self.interpolate(mesh, face, barycentric).rotated(world_from_local)
     }
 
     /// Writes the coefficients as an n x 20 f32 .npy, atomically.
@@ -128,12 +116,7 @@ mod tests {
 
     #[test]
     fn frame_is_orthonormal_with_the_given_z() {
-        for z in [
-            DVec3::Z,
-            -DVec3::Z,
-            DVec3::X,
-            DVec3::new(0.3, -0.4, 0.5).normalize(),
-        ] {
+        for z in [DVec3::Z, -DVec3::Z, DVec3::X, DVec3::new(0.3, -0.4, 0.5).normalize()] {
             let f = frame_from_z(z);
             assert!((f.transpose() * f - DMat3::IDENTITY)
                 .abs()

@@ -36,11 +36,7 @@ mod tests {
         // Just inside and just outside: the nearer hit is the sphere point along the radius.
         for r in [0.9f32, 1.1] {
             let hit = project(&bvh, direction * r, direction, 10.0).unwrap();
-            assert!(
-                (hit.point - direction).length() < 5e-3,
-                "r = {r}: {}",
-                hit.point
-            );
+            assert!((hit.point - direction).length() < 5e-3, "r = {r}: {}", hit.point);
             // The gradient's sign does not matter: both directions are traced.
             let flipped = project(&bvh, direction * r, -direction, 10.0).unwrap();
             assert_eq!(hit.face, flipped.face);

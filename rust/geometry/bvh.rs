@@ -45,40 +45,26 @@ impl Bvh {
                 Triangle { v0, v1, v2 }
             })
             .collect();
-        let bvh = build_bvh2(
-            &source,
-            BvhBuildParams::medium_build(),
-            &mut Duration::default(),
-        );
-        let triangles = bvh
-            .primitive_indices
-            .iter()
-            .map(|&i| source[i as usize])
-            .collect();
+        let bvh = build_bvh2(&source, BvhBuildParams::medium_build(), &mut Duration::default());
+        let triangles = bvh.primitive_indices.iter().map(|&i| source[i as usize]).collect();
         Bvh { bvh, triangles }
     }
 
     /// Closest hit with t in [t_min, t_max].
-    pub fn closest_hit(
-        &self,
-        origin: Vec3,
-        direction: Vec3,
-        t_min: f32,
-        t_max: f32,
-    ) -> Option<Hit> {
+    pub fn closest_hit(&self, origin: Vec3, direction: Vec3, t_min: f32, t_max: f32) -> Option<Hit> {
         let ray = Ray::new(origin.into(), direction.into(), t_min, t_max);
         let shear = ShearedRay::new(origin, direction);
         let mut hit = RayHit::none();
         let mut barycentric = [0.0; 2];
-        let found = self.bvh.ray_traverse(ray, &mut hit, |r, id| {
-            match shear.intersect(&self.triangles[id]) {
+        let found = self
+            .bvh
+            .ray_traverse(ray, &mut hit, |r, id| match shear.intersect(&self.triangles[id]) {
                 Some((t, b)) if t >= r.tmin && t <= r.tmax => {
                     barycentric = b;
                     t
                 }
                 _ => f32::INFINITY,
-            }
-        });
+            });
         // `barycentric` holds the last accepted candidate, which is the closest:
         // traversal shrinks tmax to each accepted t, so later ones are nearer.
         found.then(|| Hit {
@@ -149,20 +135,14 @@ impl ShearedRay {
     fn intersect(&self, tri: &Triangle) -> Option<(f32, [f32; 2])> {
         let [kx, ky, kz] = self.axes;
         let s = self.shear;
-        let (a, b, c) = (
-            tri.v0 - self.origin,
-            tri.v1 - self.origin,
-            tri.v2 - self.origin,
-        );
+        let (a, b, c) = (tri.v0 - self.origin, tri.v1 - self.origin, tri.v2 - self.origin);
         let (ax, ay) = (a[kx] - s.x * a[kz], a[ky] - s.y * a[kz]);
         let (bx, by) = (b[kx] - s.x * b[kz], b[ky] - s.y * b[kz]);
         let (cx, cy) = (c[kx] - s.x * c[kz], c[ky] - s.y * c[kz]);
         let (mut u, mut v, mut w) = (cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax);
         if u == 0.0 || v == 0.0 || w == 0.0 {
             // Exactly on an edge in f32: decide in f64.
-            let d = |p: f32, q: f32, r: f32, t: f32| {
-                (f64::from(p) * f64::from(q) - f64::from(r) * f64::from(t)) as f32
-            };
+            let d = |p: f32, q: f32, r: f32, t: f32| (f64::from(p) * f64::from(q) - f64::from(r) * f64::from(t)) as f32;
             (u, v, w) = (d(cx, by, cy, bx), d(ax, cy, ay, cx), d(bx, ay, by, ax));
         }
         if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
@@ -183,9 +163,7 @@ mod tests {
 
     fn cube() -> TriangleMesh {
         let p: Vec<Vec3> = (0..8)
-            .map(|i| {
-                Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 2.0 - 1.0
-            })
+            .map(|i| Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 2.0 - 1.0)
             .collect();
         let quads = [
             [0, 2, 3, 1],
@@ -195,10 +173,7 @@ mod tests {
             [0, 4, 6, 2],
             [1, 3, 7, 5],
         ];
-        let i = quads
-            .iter()
-            .flat_map(|&[a, b, c, d]| [[a, b, c], [a, c, d]])
-            .collect();
+        let i = quads.iter().flat_map(|&[a, b, c, d]| [[a, b, c], [a, c, d]]).collect();
         TriangleMesh::new("cube", p, i, None).unwrap()
     }
 
@@ -215,18 +190,11 @@ mod tests {
         assert!(mesh.face_normal(hit.face as usize).dot(Vec3::Z) > 0.99);
         // From inside, every direction hits at the distance to the wall.
         let inside = bvh
-            .closest_hit(
-                Vec3::ZERO,
-                Vec3::new(1.0, 1.0, 0.0).normalize(),
-                1e-4,
-                100.0,
-            )
+            .closest_hit(Vec3::ZERO, Vec3::new(1.0, 1.0, 0.0).normalize(), 1e-4, 100.0)
             .unwrap();
         assert!((inside.t - 2f32.sqrt()).abs() < 1e-5);
         // Max distance and t_min are honoured.
-        assert!(bvh
-            .closest_hit(Vec3::new(0.0, 0.0, 5.0), -Vec3::Z, 0.0, 3.9)
-            .is_none());
+        assert!(bvh.closest_hit(Vec3::new(0.0, 0.0, 5.0), -Vec3::Z, 0.0, 3.9).is_none());
         assert!(bvh.any_hit(Vec3::new(0.0, 0.0, 5.0), -Vec3::Z, 0.0, 4.1));
         assert!(!bvh.any_hit(Vec3::new(0.0, 0.0, 5.0), Vec3::Z, 0.0, f32::INFINITY));
         assert!(bvh.segment_occluded(Vec3::ZERO, Vec3::new(0.0, 3.0, 0.0), 1e-4));
@@ -259,10 +227,7 @@ mod tests {
                     Triangle { v0, v1, v2 }.intersect(&ray)
                 })
                 .fold(f32::INFINITY, f32::min);
-            assert!(
-                brute.is_finite(),
-                "Möller-Trumbore reference missed from inside"
-            );
+            assert!(brute.is_finite(), "Möller-Trumbore reference missed from inside");
             let hit = bvh.closest_hit(o, d, 0.0, f32::INFINITY).unwrap();
             assert!((hit.t - brute).abs() < 1e-5);
             let [b1, b2] = hit.barycentric;
@@ -318,16 +283,11 @@ mod tests {
             let o = Vec3::new(next(-3.0, 3.0), next(-3.0, 3.0), next(-0.999, -0.001));
             let d = Vec3::new(next(-1.0, 1.0), next(-1.0, 1.0), next(-1.0, 1.0));
             let Some(d) = d.try_normalize() else { continue };
-            assert!(
-                bvh.closest_hit(o, d, 0.0, 1000.0).is_some(),
-                "escaped: {o} {d}"
-            );
+            assert!(bvh.closest_hit(o, d, 0.0, 1000.0).is_some(), "escaped: {o} {d}");
         }
         let o = Vec3::new(1.676_356, -0.604_208, -1.733_314e-5);
         let d = Vec3::new(-0.134_103_25, 0.831_929_8, 0.538_432_1);
-        let hit = bvh
-            .closest_hit(o, d, 0.0, 0.03)
-            .expect("hit just above the origin");
+        let hit = bvh.closest_hit(o, d, 0.0, 0.03).expect("hit just above the origin");
         assert!((hit.t - 3.2e-5).abs() < 1e-6);
     }
 }

@@ -51,8 +51,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _) =
-        tobj::load_obj(path, &options).map_err(|e| Error::parse(path, e.to_string()))?;
+    let (models, _) = tobj::load_obj(path, &options).map_err(|e| Error::parse(path, e.to_string()))?;
     let mut positions = Vec::new();
     let mut indices = Vec::new();
     let mut normals = Vec::new();
@@ -60,11 +59,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
     for model in &models {
         let m = &model.mesh;
         let base = positions.len() as u32;
-        positions.extend(
-            m.positions
-                .chunks_exact(3)
-                .map(|p| Vec3::new(p[0], p[1], p[2])),
-        );
+        positions.extend(m.positions.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
         indices.extend(
             m.indices
                 .chunks_exact(3)
@@ -74,11 +69,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
         let per_position = !m.normals.is_empty() && m.normal_indices == m.indices;
         all_have_normals &= per_position;
         if per_position {
-            normals.extend(
-                m.normals
-                    .chunks_exact(3)
-                    .map(|n| Vec3::new(n[0], n[1], n[2])),
-            );
+            normals.extend(m.normals.chunks_exact(3).map(|n| Vec3::new(n[0], n[1], n[2])));
             normals.resize(positions.len(), Vec3::ZERO);
         }
     }
@@ -91,8 +82,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
 
 /// Every triangle primitive of the default (or first) scene, transformed to world space.
 pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
-    let (document, buffers, _) =
-        gltf::import(path).map_err(|e| Error::parse(path, e.to_string()))?;
+    let (document, buffers, _) = gltf::import(path).map_err(|e| Error::parse(path, e.to_string()))?;
     let scene = document
         .default_scene()
         .or_else(|| document.scenes().next())
@@ -125,9 +115,7 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
             let count = p.len();
             positions.extend(p.map(|p| world_from_node.transform_point3(Vec3::from(p))));
             match reader.read_normals() {
-                Some(n) => {
-                    normals.extend(n.map(|n| normal_matrix.transform_vector3(Vec3::from(n))))
-                }
+                Some(n) => normals.extend(n.map(|n| normal_matrix.transform_vector3(Vec3::from(n)))),
                 None => normals.resize(positions.len(), Vec3::ZERO),
             }
             let local: Vec<u32> = match reader.read_indices() {
@@ -162,15 +150,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("sss-load-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(name);
-        std::fs::File::create(&path)
-            .unwrap()
-            .write_all(contents)
-            .unwrap();
+        std::fs::File::create(&path).unwrap().write_all(contents).unwrap();
         path
     }
 
-    const TET_OBJ: &str =
-        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+    const TET_OBJ: &str = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
 
     #[test]
     fn obj_tetrahedron() {
@@ -185,24 +169,14 @@ mod tests {
         let err = load_mesh(&write_temp("nan.obj", nan.as_bytes()))
             .unwrap_err()
             .to_string();
-        assert!(
-            err.contains("nan.obj") && err.contains("non-finite"),
-            "{err}"
-        );
+        assert!(err.contains("nan.obj") && err.contains("non-finite"), "{err}");
         let err = load_mesh(&write_temp("broken.gltf", b"{ not json"))
             .unwrap_err()
             .to_string();
         assert!(err.contains("broken.gltf"), "{err}");
-        let err = load_mesh(&write_temp("x.stl", b"solid"))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("x.stl") && err.contains("unsupported"),
-            "{err}"
-        );
-        let err = load_mesh(Path::new("/nonexistent/mesh.obj"))
-            .unwrap_err()
-            .to_string();
+        let err = load_mesh(&write_temp("x.stl", b"solid")).unwrap_err().to_string();
+        assert!(err.contains("x.stl") && err.contains("unsupported"), "{err}");
+        let err = load_mesh(Path::new("/nonexistent/mesh.obj")).unwrap_err().to_string();
         assert!(err.contains("/nonexistent/mesh.obj"), "{err}");
     }
 
@@ -227,13 +201,7 @@ mod tests {
         json.resize(json.len().next_multiple_of(4), b' ');
         let mut glb = Vec::new();
         let total = 12 + 8 + json.len() + 8 + bin.len();
-        for word in [
-            0x4654_6c67u32,
-            2,
-            total as u32,
-            json.len() as u32,
-            0x4e4f_534a,
-        ] {
+        for word in [0x4654_6c67u32, 2, total as u32, json.len() as u32, 0x4e4f_534a] {
             glb.extend(word.to_le_bytes());
         }
         glb.extend(&json);

@@ -132,11 +132,7 @@ impl TriangleMesh {
 
     /// Axis-aligned bounds (min, max).
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        let used = self
-            .indices
-            .iter()
-            .flatten()
-            .map(|&i| self.positions[i as usize]);
+        let used = self.indices.iter().flatten().map(|&i| self.positions[i as usize]);
         used.fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
             (lo.min(p), hi.max(p))
         })
@@ -155,8 +151,7 @@ impl TriangleMesh {
             })
             .collect();
         // Key: undirected edge; value: (uses a->b with a < b, uses b->a).
-        let mut edges: HashMap<(u32, u32), (u32, u32)> =
-            HashMap::with_capacity(self.indices.len() * 2);
+        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::with_capacity(self.indices.len() * 2);
         for tri in &self.indices {
             let tri = tri.map(|i| weld[i as usize]);
             for k in 0..3 {
@@ -255,10 +250,7 @@ mod tests {
         let centre = Vec3::splat(0.25);
         for f in 0..4 {
             let [a, _, _] = mesh.triangle(f);
-            assert!(
-                mesh.face_normal(f).dot(a - centre) > 0.0,
-                "face {f} points inward"
-            );
+            assert!(mesh.face_normal(f).dot(a - centre) > 0.0, "face {f} points inward");
         }
     }
 
@@ -270,10 +262,7 @@ mod tests {
         assert_eq!(open.topology().boundary_edges, 3);
         assert!(matches!(
             open.require_closed(),
-            Err(Error::OpenMesh {
-                boundary_edges: 3,
-                ..
-            })
+            Err(Error::OpenMesh { boundary_edges: 3, .. })
         ));
         i.push([1, 3, 2]);
         let flipped = TriangleMesh::new("flipped", p, i, None).unwrap();
@@ -288,9 +277,7 @@ mod tests {
         assert_eq!(mesh.dropped_degenerate, 1);
         assert_eq!(mesh.indices.len(), 4);
         p[2].y = f32::NAN;
-        let err = TriangleMesh::new("nan.obj", p, i, None)
-            .unwrap_err()
-            .to_string();
+        let err = TriangleMesh::new("nan.obj", p, i, None).unwrap_err().to_string();
         assert!(err.contains("nan.obj") && err.contains("vertex 2"), "{err}");
     }
 

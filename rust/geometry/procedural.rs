@@ -58,10 +58,7 @@ pub enum Shape {
     /// Superellipsoid `(|x/a|^(2/e2) + |y/b|^(2/e2))^(e2/e1) + |z/c|^(2/e1) = 1` with
     /// `exponents = (e1, e2)` and `half_extents = (a, b, c)`: 1 is an ellipsoid, small
     /// values are boxy, 2 is an octahedron, larger ones are pinched.
-    Superquadric {
-        exponents: (f32, f32),
-        half_extents: Vec3,
-    },
+    Superquadric { exponents: (f32, f32), half_extents: Vec3 },
     /// Union of spheres `(centre, radius)` as one closed surface (creases where they
     /// meet), e.g. from [`blobby_random`].
     Blobby { spheres: Vec<(Vec3, f32)> },
@@ -103,10 +100,7 @@ impl Shape {
                 )
                 .map(drop)
             }
-            Shape::Cylinder {
-                radius,
-                half_height,
-            } => {
+            Shape::Cylinder { radius, half_height } => {
                 positive("cylinder r", *radius)?;
                 positive("cylinder h", *half_height)
             }
@@ -123,10 +117,7 @@ impl Shape {
                     })
                 }
             }
-            Shape::Slab {
-                thickness,
-                half_width,
-            } => {
+            Shape::Slab { thickness, half_width } => {
                 positive("slab t", *thickness)?;
                 positive("slab w", *half_width)
             }
@@ -187,22 +178,13 @@ impl Shape {
         )? as u32;
         let (positions, indices) = match self {
             Shape::Sphere { radius } => rounded_box(Vec3::splat(*radius), *radius, res),
-            Shape::RoundedBox {
-                half_extents,
-                radius,
-            } => rounded_box(*half_extents, *radius, res),
-            Shape::Cylinder {
-                radius,
-                half_height,
-            } => lattice_surface([2 * res, 2 * res, res], |[i, j, k]| {
+            Shape::RoundedBox { half_extents, radius } => rounded_box(*half_extents, *radius, res),
+            Shape::Cylinder { radius, half_height } => lattice_surface([2 * res, 2 * res, res], |[i, j, k]| {
                 let disk = *radius * square_to_disk(signed(i, res), signed(j, res));
                 disk.extend(*half_height * (2.0 * k as f32 / res as f32 - 1.0))
             }),
             Shape::Torus { major, minor } => torus(*major, *minor, 16 * res, 8 * res),
-            Shape::Slab {
-                thickness,
-                half_width,
-            } => lattice_surface([res; 3], |[i, j, k]| {
+            Shape::Slab { thickness, half_width } => lattice_surface([res; 3], |[i, j, k]| {
                 let t = UVec3::new(i, j, k).as_vec3() / res as f32;
                 let xy = *half_width * (2.0 * t.truncate() - Vec2::ONE);
                 xy.extend(*thickness * (t.z - 1.0))
@@ -430,12 +412,8 @@ const KUHN: [[u8; 4]; 6] = [
 /// within `0.01 h` of zero is pushed to `+0.01 h`, which keeps every vertex at least
 /// ~0.6 % of an edge away from grid points, so no triangle degenerates.
 fn marching_tetrahedra(spheres: &[(Vec3, f32)], res: u32) -> (Vec<Vec3>, Vec<[u32; 3]>) {
-    let lo = spheres
-        .iter()
-        .fold(Vec3::INFINITY, |m, &(c, r)| m.min(c - r));
-    let hi = spheres
-        .iter()
-        .fold(Vec3::NEG_INFINITY, |m, &(c, r)| m.max(c + r));
+    let lo = spheres.iter().fold(Vec3::INFINITY, |m, &(c, r)| m.min(c - r));
+    let hi = spheres.iter().fold(Vec3::NEG_INFINITY, |m, &(c, r)| m.max(c + r));
     let smallest = spheres.iter().fold(f32::INFINITY, |m, s| m.min(s.1));
     let h = (0.75 * smallest / res as f32).max((hi - lo).max_element() / MAX_GRID_CELLS);
     let h = f64::from(h);
@@ -456,13 +434,7 @@ fn marching_tetrahedra(spheres: &[(Vec3, f32)], res: u32) -> (Vec<Vec3>, Vec<[u3
         }
         values
     };
-    let corner = |code: u8| {
-        DVec3::new(
-            f64::from(code & 1),
-            f64::from((code >> 1) & 1),
-            f64::from(code >> 2),
-        )
-    };
+    let corner = |code: u8| DVec3::new(f64::from(code & 1), f64::from((code >> 1) & 1), f64::from(code >> 2));
 
     let mut edge_vertex: HashMap<u64, u32> = HashMap::new();
     let mut positions = Vec::new();
@@ -497,18 +469,14 @@ fn marching_tetrahedra(spheres: &[(Vec3, f32)], res: u32) -> (Vec<Vec3>, Vec<[u3
                             + 8 * (u64::from(lo & 1)
                                 + u64::from((lo >> 1) & 1) * nx as u64
                                 + u64::from(lo >> 2) * (nx * ny) as u64);
-                        let index = *edge_vertex
-                            .entry(lo_id + u64::from(hi ^ lo))
-                            .or_insert_with(|| {
-                                positions.push((origin + h * (cube + at)).as_vec3());
-                                (positions.len() - 1) as u32
-                            });
+                        let index = *edge_vertex.entry(lo_id + u64::from(hi ^ lo)).or_insert_with(|| {
+                            positions.push((origin + h * (cube + at)).as_vec3());
+                            (positions.len() - 1) as u32
+                        });
                         (index, at)
                     };
                     let (ins, outs): (Vec<usize>, Vec<usize>) = (0..4).partition(|&v| inside[v]);
-                    let centroid = |vs: &[usize]| {
-                        vs.iter().map(|&v| corner(tet[v])).sum::<DVec3>() / vs.len() as f64
-                    };
+                    let centroid = |vs: &[usize]| vs.iter().map(|&v| corner(tet[v])).sum::<DVec3>() / vs.len() as f64;
                     let outward = centroid(&outs) - centroid(&ins);
                     let mut emit = |tri: [(u32, DVec3); 3]| {
                         let [(a, pa), (b, pb), (c, pc)] = tri;
@@ -554,11 +522,7 @@ struct Params<'a> {
 impl<'a> Params<'a> {
     fn parse(kind: &'a str, list: &'a str) -> std::result::Result<Self, String> {
         let mut pairs = Vec::new();
-        for item in list
-            .split(',')
-            .map(str::trim)
-            .filter(|item| !item.is_empty())
-        {
+        for item in list.split(',').map(str::trim).filter(|item| !item.is_empty()) {
             let (key, value) = item
                 .split_once('=')
                 .ok_or_else(|| format!("{kind}: '{item}' is not key=value"))?;
@@ -574,11 +538,7 @@ impl<'a> Params<'a> {
     /// Every value given for `key` (which may repeat).
     fn all(&mut self, key: &'static str) -> Vec<&'a str> {
         self.known.push(key);
-        self.pairs
-            .iter()
-            .filter(|p| p.0 == key)
-            .map(|p| p.1)
-            .collect()
+        self.pairs.iter().filter(|p| p.0 == key).map(|p| p.1).collect()
     }
 
     /// The value of `key` (at most once), or `default` when omitted.
@@ -626,10 +586,7 @@ impl FromStr for Shape {
             "rounded-box" => {
                 let half_extents = Vec3::new(p.get("x", 1.0)?, p.get("y", 1.0)?, p.get("z", 1.0)?);
                 let radius = p.get("r", 0.2 * half_extents.min_element())?;
-                Shape::RoundedBox {
-                    half_extents,
-                    radius,
-                }
+                Shape::RoundedBox { half_extents, radius }
             }
             "cylinder" => Shape::Cylinder {
                 radius: p.get("r", 1.0)?,
@@ -694,9 +651,7 @@ fn parse_sphere(text: &str) -> std::result::Result<(Vec3, f32), String> {
         .map_err(|_| format!("blobby: bad value '{text}' for key 's' (expected x/y/z/r)"))?;
     match numbers[..] {
         [x, y, z, r] => Ok((Vec3::new(x, y, z), r)),
-        _ => Err(format!(
-            "blobby: bad value '{text}' for key 's' (expected x/y/z/r)"
-        )),
+        _ => Err(format!("blobby: bad value '{text}' for key 's' (expected x/y/z/r)")),
     }
 }
 
@@ -711,15 +666,9 @@ impl fmt::Display for Shape {
                 half_extents: h,
                 radius,
             } => write!(f, "x={},y={},z={},r={radius}", h.x, h.y, h.z),
-            Shape::Cylinder {
-                radius,
-                half_height,
-            } => write!(f, "r={radius},h={half_height}"),
+            Shape::Cylinder { radius, half_height } => write!(f, "r={radius},h={half_height}"),
             Shape::Torus { major, minor } => write!(f, "R={major},r={minor}"),
-            Shape::Slab {
-                thickness,
-                half_width,
-            } => write!(f, "t={thickness},w={half_width}"),
+            Shape::Slab { thickness, half_width } => write!(f, "t={thickness},w={half_width}"),
             Shape::Wedge { length, base, tip } => write!(f, "l={length},base={base},tip={tip}"),
             Shape::Superquadric {
                 exponents: (e1, e2),
@@ -764,10 +713,7 @@ mod tests {
         assert_eq!(mesh.dropped_degenerate, 0, "{shape} @ {resolution}");
         assert_eq!(mesh.name, shape.name());
         assert!(mesh.positions.iter().all(|p| p.is_finite()));
-        assert!(
-            volume(&mesh) > 0.0,
-            "{shape} @ {resolution} is wound inward"
-        );
+        assert!(volume(&mesh) > 0.0, "{shape} @ {resolution} is wound inward");
         mesh
     }
 
@@ -816,12 +762,7 @@ mod tests {
         let shape = Shape::Sphere { radius };
         let mesh = clean_mesh(&shape, 16);
         let r = f64::from(radius);
-        close(
-            volume(&mesh),
-            4.0 / 3.0 * PI * r.powi(3),
-            0.01,
-            "sphere volume",
-        );
+        close(volume(&mesh), 4.0 / 3.0 * PI * r.powi(3), 0.01, "sphere volume");
         close(mesh.area(), 4.0 * PI * r * r, 0.01, "sphere area");
         let (lo, hi) = mesh.bounds();
         assert!((hi - Vec3::splat(radius)).abs().max_element() < 1e-5 && (lo + hi).length() < 1e-5);
@@ -844,12 +785,7 @@ mod tests {
             3,
         );
         close(volume(&sharp), 8.0 * a * b * c, 1e-5, "box volume");
-        close(
-            sharp.area(),
-            8.0 * (a * b + b * c + c * a),
-            1e-5,
-            "box area",
-        );
+        close(sharp.area(), 8.0 * (a * b + b * c + c * a), 1e-5, "box area");
         assert_eq!(sharp.bounds(), (-h, h));
 
         let radius = 0.2;
@@ -885,12 +821,7 @@ mod tests {
         );
 
         let wedge = clean_mesh(&"wedge:l=2,base=1,tip=0.1".parse().unwrap(), 3);
-        close(
-            volume(&wedge),
-            2.0 * 1.0 * (1.0 + 0.1) / 2.0,
-            1e-5,
-            "wedge volume",
-        );
+        close(volume(&wedge), 2.0 * 1.0 * (1.0 + 0.1) / 2.0, 1e-5, "wedge volume");
         let (lo, hi) = wedge.bounds();
         assert!((lo - Vec3::new(-1.0, -0.5, -0.5)).abs().max_element() < 1e-6);
         assert!((hi - Vec3::new(1.0, 0.5, 0.5)).abs().max_element() < 1e-6);
@@ -907,17 +838,10 @@ mod tests {
     #[test]
     fn cylinder_is_the_inscribed_prism_and_converges() {
         let (radius, half_height) = (0.5, 1.0);
-        let shape = Shape::Cylinder {
-            radius,
-            half_height,
-        };
+        let shape = Shape::Cylinder { radius, half_height };
         for res in [2, 12] {
             let mesh = clean_mesh(&shape, res);
-            let (r, h, n) = (
-                f64::from(radius),
-                f64::from(half_height),
-                f64::from(8 * res),
-            );
+            let (r, h, n) = (f64::from(radius), f64::from(half_height), f64::from(8 * res));
             let prism = n / 2.0 * (2.0 * PI / n).sin() * r * r * 2.0 * h;
             close(volume(&mesh), prism, 1e-5, "cylinder = inscribed prism");
             if res == 12 {
@@ -937,12 +861,7 @@ mod tests {
         let (major, minor) = (1.0, 0.3);
         let mesh = clean_mesh(&Shape::Torus { major, minor }, 8);
         let (big, small) = (f64::from(major), f64::from(minor));
-        close(
-            volume(&mesh),
-            2.0 * PI * PI * big * small * small,
-            0.01,
-            "torus volume",
-        );
+        close(volume(&mesh), 2.0 * PI * PI * big * small * small, 0.01, "torus volume");
         close(mesh.area(), 4.0 * PI * PI * big * small, 0.01, "torus area");
     }
 
@@ -969,12 +888,7 @@ mod tests {
     fn superquadric_volume_matches_the_beta_formula() {
         let beta = |a: f64, b: f64| gamma(a) * gamma(b) / gamma(a + b);
         assert!((gamma(5.0) - 24.0).abs() < 1e-9 && (gamma(0.5) - PI.sqrt()).abs() < 1e-9);
-        for (e1, e2, tolerance) in [
-            (1.0, 1.0, 0.01),
-            (2.0, 2.0, 0.01),
-            (0.5, 0.5, 0.01),
-            (0.3, 1.5, 0.03),
-        ] {
+        for (e1, e2, tolerance) in [(1.0, 1.0, 0.01), (2.0, 2.0, 0.01), (0.5, 0.5, 0.01), (0.3, 1.5, 0.03)] {
             let half_extents = Vec3::new(1.0, 0.5, 2.0);
             let shape = Shape::Superquadric {
                 exponents: (e1, e2),
@@ -982,20 +896,8 @@ mod tests {
             };
             let mesh = clean_mesh(&shape, 16);
             let (e1, e2) = (f64::from(e1), f64::from(e2));
-            let v = 2.0
-                * 1.0
-                * 0.5
-                * 2.0
-                * e1
-                * e2
-                * beta(e1 / 2.0 + 1.0, e1)
-                * beta(e2 / 2.0, e2 / 2.0);
-            close(
-                volume(&mesh),
-                v,
-                tolerance,
-                &format!("superquadric {e1},{e2} volume"),
-            );
+            let v = 2.0 * 1.0 * 0.5 * 2.0 * e1 * e2 * beta(e1 / 2.0 + 1.0, e1) * beta(e2 / 2.0, e2 / 2.0);
+            close(volume(&mesh), v, tolerance, &format!("superquadric {e1},{e2} volume"));
         }
     }
 
@@ -1039,10 +941,7 @@ mod tests {
             let largest = spheres.iter().map(|s| ball(s.1)).fold(0.0, f64::max);
             let sum: f64 = spheres.iter().map(|s| ball(s.1)).sum();
             let v = volume(&clean_mesh(&shape, 3));
-            assert!(
-                largest < v && v < sum,
-                "seed {seed}: {largest} < {v} < {sum}"
-            );
+            assert!(largest < v && v < sum, "seed {seed}: {largest} < {v} < {sum}");
         }
     }
 
@@ -1055,9 +954,7 @@ mod tests {
             unreachable!()
         };
         for (k, &(c, r)) in spheres.iter().enumerate().skip(1) {
-            let touches = spheres[..k]
-                .iter()
-                .any(|&(d, s)| c.distance(d) < 0.9 * (r + s) + 1e-5);
+            let touches = spheres[..k].iter().any(|&(d, s)| c.distance(d) < 0.9 * (r + s) + 1e-5);
             let inside = spheres[..k].iter().any(|&(d, s)| c.distance(d) + r <= s);
             assert!(touches && !inside, "sphere {k} is detached or swallowed");
         }
@@ -1076,13 +973,7 @@ mod tests {
                 radius: 0.1
             })
         );
-        assert_eq!(
-            "torus:R=2, r=0.5".parse(),
-            Ok(Shape::Torus {
-                major: 2.0,
-                minor: 0.5
-            })
-        );
+        assert_eq!("torus:R=2, r=0.5".parse(), Ok(Shape::Torus { major: 2.0, minor: 0.5 }));
         assert_eq!(
             "cylinder:h=3".parse(),
             Ok(Shape::Cylinder {
@@ -1135,18 +1026,10 @@ mod tests {
     fn invalid_shapes_and_resolutions_do_not_mesh() {
         assert!(matches!(
             Shape::Sphere { radius: 1.0 }.mesh(0),
-            Err(Error::InvalidParameter {
-                name: "resolution",
-                ..
-            })
+            Err(Error::InvalidParameter { name: "resolution", .. })
         ));
         assert!(Shape::Sphere { radius: f32::NAN }.mesh(2).is_err());
         assert!(Shape::Blobby { spheres: vec![] }.mesh(2).is_err());
-        assert!(Shape::Torus {
-            major: 1.0,
-            minor: 1.0
-        }
-        .mesh(2)
-        .is_err());
+        assert!(Shape::Torus { major: 1.0, minor: 1.0 }.mesh(2).is_err());
     }
 }

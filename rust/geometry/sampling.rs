@@ -46,10 +46,7 @@ impl SurfaceSampler {
 
     /// Maps three uniform numbers in [0, 1) to a surface sample.
     pub fn sample(&self, mesh: &TriangleMesh, u: [f64; 3]) -> SurfaceSample {
-        let face = self
-            .cdf
-            .partition_point(|&c| c <= u[0])
-            .min(self.cdf.len() - 1);
+        let face = self.cdf.partition_point(|&c| c <= u[0]).min(self.cdf.len() - 1);
         // Square-root parameterisation of the triangle (pbrt's SampleUniformTriangle).
         let s = u[1].sqrt();
         let (b1, b2) = ((s * (1.0 - u[2])) as f32, (s * u[2]) as f32);
@@ -57,9 +54,7 @@ impl SurfaceSampler {
         let [i0, i1, i2] = mesh.indices[face].map(|i| i as usize);
         let position = b0 * mesh.positions[i0] + b1 * mesh.positions[i1] + b2 * mesh.positions[i2];
         let shading = b0 * mesh.normals[i0] + b1 * mesh.normals[i1] + b2 * mesh.normals[i2];
-        let normal = shading
-            .try_normalize()
-            .unwrap_or_else(|| mesh.face_normal(face));
+        let normal = shading.try_normalize().unwrap_or_else(|| mesh.face_normal(face));
         SurfaceSample {
             position,
             normal,
@@ -109,9 +104,6 @@ mod tests {
         }
         let expected = n as f64 * 0.25;
         let sd = (n as f64 * 0.25 * 0.75).sqrt();
-        assert!(
-            (first as f64 - expected).abs() < 5.0 * sd,
-            "{first} vs {expected}"
-        );
+        assert!((first as f64 - expected).abs() < 5.0 * sd, "{first} vs {expected}");
     }
 }

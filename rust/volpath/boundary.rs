@@ -148,10 +148,7 @@ impl Boundary for MeshBoundary<'_> {
         // Look epsilon past the flight: a vertex closer than that to the surface
         // would start its next ray within f32 error of it.
         let limit = (t_max + self.epsilon).min(f64::from(f32::MAX)) as f32;
-        let Some(hit) = self
-            .bvh
-            .closest_hit(origin.as_vec3(), d.as_vec3(), 0.0, limit)
-        else {
+        let Some(hit) = self.bvh.closest_hit(origin.as_vec3(), d.as_vec3(), 0.0, limit) else {
             return if t_max.is_finite() {
                 Flight::Inside(t_max)
             } else {

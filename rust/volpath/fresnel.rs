@@ -73,9 +73,6 @@ mod tests {
             assert!((back + d).length() < 1e-12);
         }
         assert!(refract(DVec3::new(0.9, 0.0, 0.1f64.sqrt()).normalize(), -n, 1.5).is_none());
-        assert_eq!(
-            reflect(DVec3::new(1.0, 0.0, -1.0), n),
-            DVec3::new(1.0, 0.0, 1.0)
-        );
+        assert_eq!(reflect(DVec3::new(1.0, 0.0, -1.0), n), DVec3::new(1.0, 0.0, 1.0));
     }
 }

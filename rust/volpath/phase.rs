@@ -59,8 +59,7 @@ mod tests {
                     if g == 0.0 {
                         (c + 1.0) / 2.0
                     } else {
-                        (1.0 - g * g) / (2.0 * g)
-                            * ((1.0 + g * g - 2.0 * g * c).powf(-0.5) - 1.0 / (1.0 + g))
+                        (1.0 - g * g) / (2.0 * g) * ((1.0 + g * g - 2.0 * g * c).powf(-0.5) - 1.0 / (1.0 + g))
                     }
                 };
                 let expected = (cdf(b) - cdf(a)) * n as f64;
@@ -78,10 +77,7 @@ mod tests {
             let n = 1_000_000;
             let total: f64 = (0..n)
                 .map(|i| {
-                    2.0 * std::f64::consts::PI
-                        * hg_pdf(-1.0 + 2.0 * (i as f64 + 0.5) / n as f64, g)
-                        * 2.0
-                        / n as f64
+                    2.0 * std::f64::consts::PI * hg_pdf(-1.0 + 2.0 * (i as f64 + 0.5) / n as f64, g) * 2.0 / n as f64
                 })
                 .sum();
             assert!((total - 1.0).abs() < 1e-6, "g = {g}: {total}");
@@ -99,10 +95,7 @@ mod tests {
                 .sum::<f64>()
                 / n as f64;
             // Var(cos) <= 1, so 5 / sqrt(n) bounds 5 standard errors.
-            assert!(
-                (mean - g).abs() < 5.0 / (n as f64).sqrt(),
-                "g = {g}: mean cos {mean}"
-            );
+            assert!((mean - g).abs() < 5.0 / (n as f64).sqrt(), "g = {g}: mean cos {mean}");
         }
     }
 }

@@ -34,13 +34,7 @@ impl WalkMedium {
     /// Validates the parameters (eta in [1, 4], the others as [`crate::medium::Medium`]).
     pub fn new(sigma_t: f64, albedo: f64, g: f64, eta: f64) -> Result<Self> {
         let m = crate::medium::Medium::new(sigma_t, albedo, g)?;
-        check_range(
-            "eta",
-            eta,
-            1.0,
-            4.0,
-            "a relative index of refraction in [1, 4]",
-        )?;
+        check_range("eta", eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
         Ok(WalkMedium {
             sigma_t: m.sigma_t,
             albedo: m.albedo,

@@ -1,0 +1,246 @@
+//! Shards and the manifest: written to a temporary name and renamed into
+//! place, so a killed run leaves finished shards and nothing half-written.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::{GenParams, Rows, CONFIG_COLUMNS, FEATURES, VERSION};
+use crate::error::{Error, Result};
+use crate::io::write_atomically;
+
+/// Running moments of one group of columns over the training split.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Moments {
+    pub count: u64,
+    pub sum: Vec<f64>,
+    pub sum_sq: Vec<f64>,
+    pub min: Vec<f64>,
+    pub max: Vec<f64>,
+}
+
+impl Moments {
+    fn new(columns: usize) -> Self {
+        Moments {
+            count: 0,
+            sum: vec![0.0; columns],
+            sum_sq: vec![0.0; columns],
+            min: vec![f64::INFINITY; columns],
+            max: vec![f64::NEG_INFINITY; columns],
+        }
+    }
+
+    fn add_row(&mut self, row: &[f32]) {
+        self.count += 1;
+        for (k, &v) in row.iter().enumerate() {
+            let v = f64::from(v);
+            self.sum[k] += v;
+            self.sum_sq[k] += v * v;
+            self.min[k] = self.min[k].min(v);
+            self.max[k] = self.max[k].max(v);
+        }
+    }
+
+    fn merge(&mut self, other: &Moments) {
+        self.count += other.count;
+        for k in 0..self.sum.len() {
+            self.sum[k] += other.sum[k];
+            self.sum_sq[k] += other.sum_sq[k];
+            self.min[k] = self.min[k].min(other.min[k]);
+            self.max[k] = self.max[k].max(other.max[k]);
+        }
+    }
+
+    fn summary(&self, names: &[&str]) -> serde_json::Value {
+        let n = self.count.max(1) as f64;
+        let mean: Vec<f64> = self.sum.iter().map(|s| s / n).collect();
+        let std: Vec<f64> = self
+            .sum_sq
+            .iter()
+            .zip(&mean)
+            .map(|(s, m)| (s / n - m * m).max(0.0).sqrt())
+            .collect();
+        serde_json::json!({ "columns": names, "count": self.count, "mean": mean, "std": std, "min": self.min, "max": self.max })
+    }
+}
+
+/// What a finished shard holds (its `stats.json`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ShardStats {
+    pub version: u32,
+    pub samples: usize,
+    pub configs: usize,
+    pub skipped_configs: usize,
+    pub train_samples: usize,
+    pub validation_samples: usize,
+    pub features: Moments,
+    pub exits: Moments,
+    pub absorption: Moments,
+}
+
+impl ShardStats {
+    fn of(rows: &Rows) -> Self {
+        let mut stats = ShardStats {
+            version: VERSION,
+            samples: rows.samples(),
+            configs: rows.configs.len() / CONFIG_COLUMNS.len(),
+            skipped_configs: rows.skipped_configs,
+            train_samples: 0,
+            validation_samples: 0,
+            features: Moments::new(FEATURES.len()),
+            exits: Moments::new(3),
+            absorption: Moments::new(1),
+        };
+        for i in 0..rows.samples() {
+            if rows.split[i] != 0 {
+                stats.validation_samples += 1;
+                continue;
+            }
+            stats.train_samples += 1;
+            stats
+                .features
+                .add_row(&rows.features[i * FEATURES.len()..(i + 1) * FEATURES.len()]);
+            stats.exits.add_row(&rows.exits[i * 3..i * 3 + 3]);
+            stats.absorption.add_row(&rows.absorption[i..i + 1]);
+        }
+        stats
+    }
+
+    pub fn read(dir: &Path) -> Result<Self> {
+        let path = dir.join("stats.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let stats: ShardStats = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
+        if stats.version != VERSION {
+            return Err(Error::parse(
+                &path,
+                format!("shard version {} (this build writes {VERSION})", stats.version),
+            ));
+        }
+        Ok(stats)
+    }
+}
+
+fn npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
+    path: &Path,
+    array: &ndarray::Array<A, D>,
+) -> Result<()> {
+    ndarray_npy::write_npy(path, array).map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+}
+
+fn shape_error(e: ndarray::ShapeError) -> Error {
+    Error::Other(format!("shard arrays have inconsistent lengths: {e}"))
+}
+
+/// Writes one shard directory atomically: files go to `.name.tmp`, which is renamed.
+pub fn write_shard(dir: &Path, rows: &Rows) -> Result<()> {
+    let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("shard");
+    let tmp = dir.with_file_name(format!(".{name}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let n = rows.samples();
+    let features = ndarray::Array2::from_shape_vec((n, FEATURES.len()), rows.features.clone()).map_err(shape_error)?;
+    let exits = ndarray::Array2::from_shape_vec((n, 3), rows.exits.clone()).map_err(shape_error)?;
+    let configs = ndarray::Array2::from_shape_vec(
+        (rows.configs.len() / CONFIG_COLUMNS.len(), CONFIG_COLUMNS.len()),
+        rows.configs.clone(),
+    )
+    .map_err(shape_error)?;
+    npy(&tmp.join("features.npy"), &features)?;
+    npy(&tmp.join("exits.npy"), &exits)?;
+    npy(
+        &tmp.join("absorption.npy"),
+        &ndarray::Array1::from(rows.absorption.clone()),
+    )?;
+    npy(
+        &tmp.join("config_index.npy"),
+        &ndarray::Array1::from(rows.config_index.clone()),
+    )?;
+    npy(&tmp.join("split.npy"), &ndarray::Array1::from(rows.split.clone()))?;
+    npy(&tmp.join("configs.npy"), &configs)?;
+    let instances = tmp.join("instances.tsv");
+    std::fs::write(&instances, rows.instances.join("\n") + "\n").map_err(|e| Error::io(&instances, e))?;
+    let stats = tmp.join("stats.json");
+    let json = serde_json::to_string_pretty(&ShardStats::of(rows)).expect("stats serialise");
+    std::fs::write(&stats, json).map_err(|e| Error::io(&stats, e))?;
+    std::fs::rename(&tmp, dir).map_err(|e| Error::io(dir, e))
+}
+
+/// Removes temporaries of shards that a killed run left behind.
+pub fn remove_partial(out: &Path) -> Result<()> {
+    for entry in std::fs::read_dir(out).map_err(|e| Error::io(out, e))? {
+        let path = entry.map_err(|e| Error::io(out, e))?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if name.starts_with(".shard-") && name.ends_with(".tmp") {
+            std::fs::remove_dir_all(&path).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes `manifest.json`: version, seed, parameters, counts and the per-column
+/// statistics of the training split.
+pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> Result<()> {
+    let mut features = Moments::new(FEATURES.len());
+    let mut exits = Moments::new(3);
+    let mut absorption = Moments::new(1);
+    for s in shards {
+        features.merge(&s.features);
+        exits.merge(&s.exits);
+        absorption.merge(&s.absorption);
+    }
+    let sum = |f: fn(&ShardStats) -> usize| shards.iter().map(f).sum::<usize>();
+    let manifest = serde_json::json!({
+        "version": VERSION,
+        "generator": "sss gen-data",
+        "seed": params.seed,
+        "parameters": {
+            "configs": params.configs,
+            "exits_per_config": params.exits_per_config,
+            "absorption_paths": params.absorption_paths,
+            "configs_per_instance": params.configs_per_instance,
+            "shard_configs": params.shard_configs,
+            "ratio_range": [params.ratio_range.0, params.ratio_range.1],
+            "validation_every": params.validation_every,
+            "march_step": crate::volpath::boundary::MARCH_STEP,
+            "max_bounces": crate::volpath::MAX_BOUNCES,
+            "procedural_families": super::shapes::FAMILIES,
+            "meshes": params.meshes.iter().map(|m| serde_json::json!({"name": m.mesh.name, "validation": m.validation})).collect::<Vec<_>>(),
+            "skipped_meshes": params.skipped_meshes,
+        },
+        "layout": {
+            "features": FEATURES,
+            "features_note": "c1..c20 of P in the scaled incident frame (z = refracted direction), alpha_eff', g, 2 (eta - 1.25); raw, standardise with statistics.train",
+            "exits": "exit position in the scaled incident frame (units of sigma_n), f32 [n, 3]",
+            "absorption": "absorbed / (absorbed + exited) over the absorption paths of the sample's config, f32 [n]",
+            "config_index": "global config index of each sample, i64 [n]; its row in configs.npy has the same 'config'",
+            "split": "0 = train, 1 = validation (by shape instance), u8 [n]",
+            "configs": CONFIG_COLUMNS,
+        },
+        "shards": shards.iter().enumerate().map(|(i, s)| serde_json::json!({
+            "name": super::shard_name(i), "samples": s.samples, "configs": s.configs,
+            "train_samples": s.train_samples, "validation_samples": s.validation_samples,
+        })).collect::<Vec<_>>(),
+        "counts": {
+            "samples": sum(|s| s.samples),
+            "configs": sum(|s| s.configs),
+            "skipped_configs": sum(|s| s.skipped_configs),
+            "train_samples": sum(|s| s.train_samples),
+            "validation_samples": sum(|s| s.validation_samples),
+        },
+        "statistics": {
+            "train": {
+                "features": features.summary(&FEATURES),
+                "exits": exits.summary(&["x", "y", "z"]),
+                "absorption": absorption.summary(&["absorption"]),
+            }
+        }
+    });
+    let path = out.join("manifest.json");
+    write_atomically(&path, |tmp| {
+        std::fs::write(
+            tmp,
+            serde_json::to_string_pretty(&manifest).expect("manifest serialises"),
+        )
+        .map_err(|e| Error::io(tmp, e))
+    })
+}
