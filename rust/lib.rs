@@ -9,6 +9,7 @@ pub mod dataset;
 pub mod descriptor;
 pub mod error;
 pub mod geometry;
+pub mod inference;
 pub mod io;
 pub mod medium;
 pub mod trace;

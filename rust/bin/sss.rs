@@ -28,6 +28,8 @@ enum Command {
     Trace(TraceArgs),
     /// Generate the training set: polynomial-tracer exits and absorption per config.
     GenData(GenDataArgs),
+    /// Measure inference throughput of both backends on this machine.
+    BenchInfer(BenchInferArgs),
 }
 
 /// A mesh file (.obj, .gltf, .glb) or a procedural shape such as `sphere:r=1`.
@@ -376,6 +378,81 @@ fn gen_data(args: &GenDataArgs) -> Result<()> {
     Ok(())
 }
 
+#[derive(Args)]
+struct BenchInferArgs {
+    /// Model directory (model.json, features.onnx, decoder.onnx).
+    #[arg(long, default_value = "models")]
+    model: PathBuf,
+    /// Seconds of timing per table cell.
+    #[arg(long, default_value_t = 0.2)]
+    seconds: f64,
+    /// Print the table as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn bench_infer(args: &BenchInferArgs) -> Result<()> {
+    use sss::inference::throughput::{peak_flops_per_core, samples_per_second, Mode};
+    use sss::inference::{NativeBackend, OrtBackend};
+    let budget = std::time::Duration::from_secs_f64(args.seconds);
+    let (peak, isa) = peak_flops_per_core();
+    let mut rows = Vec::new();
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| Error::Other(e.to_string()))?;
+        let mut backends: Vec<Box<dyn sss::inference::BssrdfModel>> = vec![Box::new(NativeBackend::load(&args.model)?)];
+        match OrtBackend::load(&args.model, threads) {
+            Ok(ort) => backends.push(Box::new(ort)),
+            Err(e) if threads == 1 => eprintln!("{e}; measuring the native backend only"),
+            Err(_) => {}
+        }
+        for backend in &mut backends {
+            let macs = backend.macs();
+            for mode in [Mode::Full, Mode::Shared] {
+                for batch in [1usize, 16, 256, 4096, 65_536] {
+                    let rate = pool.install(|| samples_per_second(backend.as_mut(), mode, batch, budget))?;
+                    let flops = rate * mode.flops_per_sample(macs);
+                    rows.push(serde_json::json!({
+                        "backend": backend.name(), "threads": threads, "mode": mode.name(), "batch": batch,
+                        "samples_per_second": rate, "gflops": flops / 1e9,
+                        "fraction_of_peak": flops / (peak * threads as f64),
+                    }));
+                }
+            }
+        }
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({ "peak_gflops_per_core": peak / 1e9, "peak_isa": isa, "rows": rows })
+        );
+        return Ok(());
+    }
+    println!(
+        "peak {:.1} GFLOP/s per core ({isa}, measured with an FMA loop)",
+        peak / 1e9
+    );
+    println!(
+        "{:<8} {:>7} {:<7} {:>6} {:>14} {:>8} {:>7}",
+        "backend", "threads", "mode", "batch", "samples/s", "GFLOP/s", "peak"
+    );
+    for r in &rows {
+        println!(
+            "{:<8} {:>7} {:<7} {:>6} {:>14.0} {:>8.1} {:>6.1}%",
+            r["backend"].as_str().unwrap_or(""),
+            r["threads"],
+            r["mode"].as_str().unwrap_or(""),
+            r["batch"],
+            r["samples_per_second"].as_f64().unwrap_or(0.0),
+            r["gflops"].as_f64().unwrap_or(0.0),
+            100.0 * r["fraction_of_peak"].as_f64().unwrap_or(0.0)
+        );
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(threads) = cli.threads {
@@ -388,6 +465,7 @@ fn main() -> ExitCode {
         Command::Fit(args) => fit(args),
         Command::Trace(args) => trace(args),
         Command::GenData(args) => gen_data(args),
+        Command::BenchInfer(args) => bench_infer(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

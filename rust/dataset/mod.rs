@@ -150,7 +150,7 @@ impl GenParams {
         positive("absorption_paths", self.absorption_paths)?;
         positive("configs_per_instance", self.configs_per_instance)?;
         positive("validation_every", self.validation_every)?;
-        if self.shard_configs == 0 || self.shard_configs % self.configs_per_instance != 0 {
+        if self.shard_configs == 0 || !self.shard_configs.is_multiple_of(self.configs_per_instance) {
             return Err(Error::Other(format!(
                 "shard size {} must be a positive multiple of configs per instance {}",
                 self.shard_configs, self.configs_per_instance

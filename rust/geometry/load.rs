@@ -122,7 +122,7 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
                 Some(i) => i.into_u32().collect(),
                 None => (0..count as u32).collect(),
             };
-            if local.len() % 3 != 0 {
+            if !local.len().is_multiple_of(3) {
                 return Err(Error::parse(path, "index count is not a multiple of 3"));
             }
             indices.extend(local.chunks_exact(3).map(|t| {

@@ -1,0 +1,219 @@
+//! Batched inference of the learned BSSRDF model (section 3, Fig. 2).
+//!
+//! At a shading point the feature net turns the 23 raw features into 64 latent
+//! features and the absorption net into the absorption probability; per sample,
+//! the decoder maps (latent, z ~ N(0, I4)) to an exit point in the scaled
+//! incident frame. [`BssrdfModel`] runs both halves on batches, writing into
+//! the caller's buffers; [`NativeBackend`] (hand-rolled MLP) and [`OrtBackend`]
+//! (ONNX Runtime) implement it from the same artifact.
+
+pub mod mlp;
+pub mod model;
+pub mod native;
+pub mod onnx_runtime;
+pub mod onnx_weights;
+pub mod throughput;
+
+use std::path::Path;
+
+use crate::dataset::FEATURES;
+use crate::error::{Error, Result};
+use mlp::Isa;
+pub use model::{ModelFiles, EXIT, LATENT, Z};
+use native::Mlp;
+use onnx_runtime::OrtGraph;
+
+/// The learned model, batched. Batch size B is implied by the output lengths.
+pub trait BssrdfModel: Send {
+    /// features [B, 23] (raw) -> latent [B, 64], absorption [B].
+    fn shade(&mut self, features: &[f32], latent: &mut [f32], absorption: &mut [f32]) -> Result<()>;
+    /// latent [B, 64], z [B, 4] -> exit [B, 3] in the scaled incident frame.
+    fn decode(&mut self, latent: &[f32], z: &[f32], exit: &mut [f32]) -> Result<()>;
+    fn name(&self) -> &'static str;
+    /// Multiply-adds of one `shade` row and of one `decode` row.
+    fn macs(&self) -> [usize; 2];
+}
+
+/// Errors unless `features` holds `rows` finite rows: a NaN feature would
+/// otherwise surface as a NaN exit point deep inside a render.
+pub fn check_features(features: &[f32], rows: usize) -> Result<()> {
+    if features.len() != rows * FEATURES.len() {
+        return Err(Error::Other(format!(
+            "features: {} values for {rows} rows of {}",
+            features.len(),
+            FEATURES.len()
+        )));
+    }
+    if let Some(i) = features.iter().position(|v| !v.is_finite()) {
+        let (row, column) = (i / FEATURES.len(), FEATURES[i % FEATURES.len()]);
+        return Err(Error::Other(format!(
+            "features: row {row} has a non-finite {column} ({})",
+            features[i]
+        )));
+    }
+    Ok(())
+}
+
+fn check_len(name: &str, len: usize, rows: usize, width: usize) -> Result<()> {
+    if len == rows * width {
+        Ok(())
+    } else {
+        Err(Error::Other(format!("{name}: {len} values for {rows} rows of {width}")))
+    }
+}
+
+/// The hand-rolled backend.
+pub struct NativeBackend {
+    feature_net: Mlp,
+    absorption_net: Mlp,
+    decoder: Mlp,
+    isa: Isa,
+    /// [latent | z] rows assembled for the decoder; grows, never shrinks.
+    decoder_input: Vec<f32>,
+}
+
+impl NativeBackend {
+    pub fn load(dir: &Path) -> Result<Self> {
+        let (feature_net, absorption_net, decoder) = ModelFiles::open(dir)?.networks()?;
+        Ok(NativeBackend {
+            feature_net,
+            absorption_net,
+            decoder,
+            isa: Isa::detect(),
+            decoder_input: Vec::new(),
+        })
+    }
+
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+}
+
+impl BssrdfModel for NativeBackend {
+    fn shade(&mut self, features: &[f32], latent: &mut [f32], absorption: &mut [f32]) -> Result<()> {
+        let rows = absorption.len();
+        check_features(features, rows)?;
+        check_len("latent", latent.len(), rows, LATENT)?;
+        self.feature_net.forward(self.isa, features, latent);
+        self.absorption_net.forward(self.isa, latent, absorption);
+        Ok(())
+    }
+
+    fn decode(&mut self, latent: &[f32], z: &[f32], exit: &mut [f32]) -> Result<()> {
+        let rows = exit.len() / EXIT;
+        check_len("exit", exit.len(), rows, EXIT)?;
+        check_len("latent", latent.len(), rows, LATENT)?;
+        check_len("z", z.len(), rows, Z)?;
+        let width = LATENT + Z;
+        if self.decoder_input.len() < rows * width {
+            self.decoder_input.resize(rows * width, 0.0);
+        }
+        for ((row, l), zz) in self
+            .decoder_input
+            .chunks_exact_mut(width)
+            .zip(latent.chunks_exact(LATENT))
+            .zip(z.chunks_exact(Z))
+        {
+            row[..LATENT].copy_from_slice(l);
+            row[LATENT..].copy_from_slice(zz);
+        }
+        self.decoder
+            .forward(self.isa, &self.decoder_input[..rows * width], exit);
+        Ok(())
+    }
+
+    fn name(&self) -> &'static str {
+        "native"
+    }
+
+    fn macs(&self) -> [usize; 2] {
+        [
+            self.feature_net.macs() + self.absorption_net.macs(),
+            self.decoder.macs(),
+        ]
+    }
+}
+
+/// The ONNX Runtime backend.
+pub struct OrtBackend {
+    features: OrtGraph,
+    decoder: OrtGraph,
+    macs: [usize; 2],
+}
+
+impl OrtBackend {
+    /// Loads both graphs with `threads` intra-op threads each.
+    pub fn load(dir: &Path, threads: usize) -> Result<Self> {
+        let files = ModelFiles::open(dir)?;
+        // Reading the networks also checks that the graphs hold what model.json names.
+        let (feature_net, absorption_net, decoder) = files.networks()?;
+        Ok(OrtBackend {
+            features: OrtGraph::load(&files.features_graph(), threads)?,
+            decoder: OrtGraph::load(&files.decoder_graph(), threads)?,
+            macs: [feature_net.macs() + absorption_net.macs(), decoder.macs()],
+        })
+    }
+}
+
+impl BssrdfModel for OrtBackend {
+    fn shade(&mut self, features: &[f32], latent: &mut [f32], absorption: &mut [f32]) -> Result<()> {
+        let rows = absorption.len();
+        check_features(features, rows)?;
+        check_len("latent", latent.len(), rows, LATENT)?;
+        if rows == 0 {
+            return Ok(());
+        }
+        self.features.run(
+            rows,
+            &[("features", features, FEATURES.len())],
+            &mut [("latent", latent, LATENT), ("absorption", absorption, 1)],
+        )
+    }
+
+    fn decode(&mut self, latent: &[f32], z: &[f32], exit: &mut [f32]) -> Result<()> {
+        let rows = exit.len() / EXIT;
+        check_len("exit", exit.len(), rows, EXIT)?;
+        check_len("latent", latent.len(), rows, LATENT)?;
+        check_len("z", z.len(), rows, Z)?;
+        if rows == 0 {
+            return Ok(());
+        }
+        self.decoder.run(
+            rows,
+            &[("latent", latent, LATENT), ("z", z, Z)],
+            &mut [("exit", exit, EXIT)],
+        )
+    }
+
+    fn name(&self) -> &'static str {
+        "onnx"
+    }
+
+    fn macs(&self) -> [usize; 2] {
+        self.macs
+    }
+}
+
+/// Which backend to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// ONNX Runtime when its library is found, else native (saying so once).
+    Auto,
+    Onnx,
+    Native,
+}
+
+/// Loads the model in `dir` with the chosen backend.
+pub fn load(dir: &Path, choice: BackendChoice, threads: usize) -> Result<Box<dyn BssrdfModel>> {
+    match choice {
+        BackendChoice::Native => Ok(Box::new(NativeBackend::load(dir)?)),
+        BackendChoice::Onnx => Ok(Box::new(OrtBackend::load(dir, threads)?)),
+        BackendChoice::Auto => match onnx_runtime::find_library() {
+            Ok(_) => Ok(Box::new(OrtBackend::load(dir, threads)?)),
+            Err(e) => {
+                eprintln!("{e}; using the native backend");
+                Ok(Box::new(NativeBackend::load(dir)?))
+            }
+        },
+    }
+}

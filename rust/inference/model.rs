@@ -1,0 +1,221 @@
+//! The shipped model artifact: `model.json` (written by jax_train/export.py)
+//! beside `features.onnx` and `decoder.onnx`. The metadata is checked against
+//! what this build expects before anything runs.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::mlp::{Activation, Dense};
+use super::native::Mlp;
+use super::onnx_weights::{read_tensors, Tensor};
+use crate::dataset::FEATURES;
+use crate::error::{Error, Result};
+
+/// model.json format version this build reads.
+pub const METADATA_VERSION: u32 = 1;
+/// Widths of the two interfaces: latent features and the VAE's z.
+pub const LATENT: usize = 64;
+pub const Z: usize = 4;
+pub const EXIT: usize = 3;
+
+#[derive(Debug, Deserialize)]
+struct Names {
+    names: Vec<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct Standardisation {
+    initializers: InitializerNames,
+}
+
+#[derive(Debug, Deserialize)]
+struct InitializerNames {
+    mean: String,
+    std: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct Standardisations {
+    features: Standardisation,
+    exit: Standardisation,
+}
+
+#[derive(Debug, Deserialize)]
+pub struct Graph {
+    pub file: String,
+}
+
+#[derive(Debug, Deserialize)]
+pub struct Graphs {
+    pub features: Graph,
+    pub decoder: Graph,
+}
+
+#[derive(Debug, Deserialize)]
+struct Layer {
+    weight: String,
+    bias: String,
+    activation: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct Network {
+    graph: String,
+    layers: Vec<Layer>,
+}
+
+#[derive(Debug, Deserialize)]
+struct Networks {
+    feature_net: Network,
+    absorption_net: Network,
+    decoder: Network,
+}
+
+/// The parts of model.json that inference relies on.
+#[derive(Debug, Deserialize)]
+pub struct Metadata {
+    format: String,
+    version: u32,
+    features: Names,
+    standardization: Standardisations,
+    latent_features: usize,
+    latent_z: usize,
+    pub graphs: Graphs,
+    networks: Networks,
+}
+
+/// A model directory: its metadata, validated.
+pub struct ModelFiles {
+    pub dir: PathBuf,
+    pub metadata: Metadata,
+}
+
+impl ModelFiles {
+    /// Reads `dir/model.json` and checks format, version, feature layout and sizes.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let path = dir.join("model.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let metadata: Metadata = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
+        let mismatch = |what: String| Err(Error::parse(&path, what));
+        if metadata.format != "learned-sss model" {
+            return mismatch(format!("format '{}' is not a learned-sss model", metadata.format));
+        }
+        if metadata.version != METADATA_VERSION {
+            return mismatch(format!(
+                "model version {} (this build reads {METADATA_VERSION})",
+                metadata.version
+            ));
+        }
+        if metadata.features.names != FEATURES {
+            return mismatch(format!(
+                "feature layout {:?} does not match this build's {:?}",
+                metadata.features.names, FEATURES
+            ));
+        }
+        if metadata.latent_features != LATENT || metadata.latent_z != Z {
+            return mismatch(format!(
+                "latent sizes {} and {} (this build expects {LATENT} and {Z})",
+                metadata.latent_features, metadata.latent_z
+            ));
+        }
+        Ok(ModelFiles {
+            dir: dir.to_path_buf(),
+            metadata,
+        })
+    }
+
+    pub fn features_graph(&self) -> PathBuf {
+        self.dir.join(&self.metadata.graphs.features.file)
+    }
+
+    pub fn decoder_graph(&self) -> PathBuf {
+        self.dir.join(&self.metadata.graphs.decoder.file)
+    }
+
+    /// The three networks with the standardisation folded in, weights read
+    /// from the ONNX initializers: (feature net, absorption net, decoder).
+    pub fn networks(&self) -> Result<(Mlp, Mlp, Mlp)> {
+        let features_path = self.features_graph();
+        let decoder_path = self.decoder_graph();
+        let features = read_tensors(&features_path)?;
+        let decoder = read_tensors(&decoder_path)?;
+        let tensors = |graph: &str| {
+            if graph == "decoder" {
+                (&decoder, &decoder_path)
+            } else {
+                (&features, &features_path)
+            }
+        };
+        let get = |graph: &str, name: &str| -> Result<&Tensor> {
+            let (map, path) = tensors(graph);
+            map.get(name).ok_or_else(|| {
+                Error::parse(
+                    path,
+                    format!("no float initializer named '{name}' (model.json names it)"),
+                )
+            })
+        };
+        let network = |n: &Network, inputs: usize, outputs: usize| -> Result<Mlp> {
+            let mut layers = Vec::new();
+            let mut width = inputs;
+            for l in &n.layers {
+                let (w, b) = (get(&n.graph, &l.weight)?, get(&n.graph, &l.bias)?);
+                if w.dims.len() != 2 || w.dims[0] != width || b.dims != [w.dims[1]] {
+                    let (_, path) = tensors(&n.graph);
+                    return Err(Error::parse(
+                        path,
+                        format!(
+                            "'{}' has shape {:?} and '{}' {:?}; expected [{width}, out] and [out]",
+                            l.weight, w.dims, l.bias, b.dims
+                        ),
+                    ));
+                }
+                layers.push(Dense {
+                    inputs: width,
+                    outputs: w.dims[1],
+                    weight: w.data.clone(),
+                    bias: b.data.clone(),
+                    activation: match l.activation.as_str() {
+                        "relu" => Activation::Relu,
+                        "sigmoid" => Activation::Sigmoid,
+                        "linear" => Activation::Identity,
+                        other => {
+                            return Err(Error::parse(
+                                self.dir.join("model.json"),
+                                format!("unknown activation '{other}'"),
+                            ))
+                        }
+                    },
+                });
+                width = w.dims[1];
+            }
+            if width != outputs || layers.is_empty() {
+                return Err(Error::parse(
+                    self.dir.join("model.json"),
+                    format!("a network ends at width {width}, expected {outputs}"),
+                ));
+            }
+            Ok(Mlp { layers })
+        };
+        let mut feature_net = network(&self.metadata.networks.feature_net, FEATURES.len(), LATENT)?;
+        let absorption_net = network(&self.metadata.networks.absorption_net, LATENT, 1)?;
+        let mut decoder_net = network(&self.metadata.networks.decoder, LATENT + Z, EXIT)?;
+        let s = &self.metadata.standardization;
+        let (mean, std) = (
+            get("features", &s.features.initializers.mean)?,
+            get("features", &s.features.initializers.std)?,
+        );
+        feature_net.layers[0].fold_input_standardisation(&mean.data, &std.data);
+        let (mean, std) = (
+            get("decoder", &s.exit.initializers.mean)?,
+            get("decoder", &s.exit.initializers.std)?,
+        );
+        decoder_net
+            .layers
+            .last_mut()
+            .expect("non-empty")
+            .fold_output_destandardisation(&mean.data, &std.data);
+        Ok((feature_net, absorption_net, decoder_net))
+    }
+}
