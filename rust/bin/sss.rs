@@ -344,6 +344,9 @@ struct GenDataArgs {
     /// Configs per shard (a multiple of --configs-per-instance).
     #[arg(long, default_value_t = 8192)]
     shard_configs: usize,
+    /// Write an evaluation set: all instances held out, evaluation meshes allowed.
+    #[arg(long)]
+    evaluation: bool,
 }
 
 fn gen_data(args: &GenDataArgs) -> Result<()> {
@@ -352,6 +355,7 @@ fn gen_data(args: &GenDataArgs) -> Result<()> {
     params.absorption_paths = args.absorption_paths;
     params.configs_per_instance = args.configs_per_instance;
     params.shard_configs = args.shard_configs;
+    params.evaluation = args.evaluation;
     if let Some(dir) = &args.meshes {
         sss::dataset::add_mesh_dir(&mut params, dir)?;
         for reason in &params.skipped_meshes {

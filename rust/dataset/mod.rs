@@ -111,6 +111,9 @@ pub struct GenParams {
     pub ratio_range: (f64, f64),
     /// Every `validation_every`-th procedural instance goes to validation.
     pub validation_every: usize,
+    /// An evaluation set: every instance is validation, and the evaluation
+    /// meshes (never allowed in a training set) are accepted.
+    pub evaluation: bool,
     /// User meshes (closed).
     pub meshes: Vec<TrainingMesh>,
     /// User meshes that were skipped, with the reason.
@@ -128,6 +131,7 @@ impl GenParams {
             shard_configs: 8192,
             ratio_range: (1.0, 64.0),
             validation_every: 10,
+            evaluation: false,
             meshes: Vec::new(),
             skipped_meshes: Vec::new(),
         }
@@ -221,14 +225,14 @@ fn generate_instance(params: &GenParams, instance: usize) -> Result<Rows> {
         let user = &params.meshes[rng.random_range(0..params.meshes.len())];
         (
             shapes::FAMILIES.len() as f64,
-            user.validation,
+            params.evaluation || user.validation,
             shapes::mesh_instance(&user.mesh, &mut rng),
         )
     } else {
         let (family, shape) = shapes::procedural_instance(&mut rng)?;
         (
             family as f64,
-            instance % params.validation_every == params.validation_every - 1,
+            params.evaluation || instance % params.validation_every == params.validation_every - 1,
             shape,
         )
     };
@@ -415,10 +419,10 @@ pub fn generate(params: &GenParams, out: &Path) -> Result<Vec<ShardStats>> {
 
 /// Adds the meshes of `dir` (`--meshes`) to `params`: closed ones are used, open
 /// or broken ones skipped and listed in `params.skipped_meshes`. Refuses the
-/// evaluation folder.
+/// evaluation folder unless `params.evaluation`.
 pub fn add_mesh_dir(params: &mut GenParams, dir: &Path) -> Result<()> {
     let canonical = dir.canonicalize().map_err(|e| Error::io(dir, e))?;
-    if canonical.file_name().is_some_and(|n| n == "eval") {
+    if !params.evaluation && canonical.file_name().is_some_and(|n| n == "eval") {
         return Err(Error::Other(format!(
             "{}: evaluation meshes must never enter a training set",
             dir.display()

@@ -25,8 +25,9 @@ impl Moments {
             count: 0,
             sum: vec![0.0; columns],
             sum_sq: vec![0.0; columns],
-            min: vec![f64::INFINITY; columns],
-            max: vec![f64::NEG_INFINITY; columns],
+            // Finite identities (JSON has no infinity) for an empty split.
+            min: vec![f64::MAX; columns],
+            max: vec![f64::MIN; columns],
         }
     }
 
@@ -201,6 +202,7 @@ pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> 
             "shard_configs": params.shard_configs,
             "ratio_range": [params.ratio_range.0, params.ratio_range.1],
             "validation_every": params.validation_every,
+            "evaluation": params.evaluation,
             "march_step": crate::volpath::boundary::MARCH_STEP,
             "max_bounces": crate::volpath::MAX_BOUNCES,
             "procedural_families": super::shapes::FAMILIES,

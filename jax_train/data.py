@@ -1,0 +1,362 @@
+"""Reads the training set written by ``sss gen-data`` and serves batches.
+
+A data set is a folder with ``manifest.json`` (format version 1) and one
+``shard-XXXXX/`` folder per shard holding
+
+* ``features.npy``   f32 [n, 23]: raw c1..c20 (scaled incident frame),
+  alpha_eff', g, 2 (eta - 1.25);
+* ``exits.npy``      f32 [n, 3]: exit position, scaled incident frame (sigma_n);
+* ``absorption.npy`` f32 [n]: absorbed / (absorbed + exited) of the config;
+* ``split.npy``      u8 [n]: 0 train, 1 validation (by shape instance);
+
+and further files (``config_index.npy``, ``configs.npy``, ``stats.json``)
+that training does not need. Arrays are opened with ``mmap_mode="r"``,
+checked against the manifest, and the rows of each split are copied into
+contiguous in-memory arrays (108 bytes per sample: 1.7 GiB for 16M samples).
+
+Standardisation statistics come from the manifest's training-split
+statistics only (``statistics.train``); a standard deviation below 1e-12
+(c1 is always 0) is replaced by 1.
+
+Batch order is a pure function of (seed, step): epoch e = step // batches
+per epoch is a permutation of the training rows drawn from
+``numpy.random.default_rng([seed, e])``, the last incomplete batch of an
+epoch is dropped. Resuming at a step therefore reproduces the batch stream.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+#: Manifest / shard format version this reader understands.
+MANIFEST_VERSION = 1
+#: Column names of features.npy, in order (manifest layout.features).
+FEATURE_NAMES = tuple(f"c{i}" for i in range(1, 21)) + ("albedo_eff", "g", "eta_feature")
+#: Column names of exits.npy (manifest statistics.train.exits.columns).
+EXIT_NAMES = ("x", "y", "z")
+#: A standard deviation below this is replaced by 1 when standardising.
+MIN_STD = 1e-12
+
+SPLIT_TRAIN = 0
+SPLIT_VALIDATION = 1
+
+
+class DataError(ValueError):
+    """A data set that does not match its manifest or this reader's format."""
+
+
+class Standardization(NamedTuple):
+    """Per-column statistics of the training split, used as (x - mean) / std."""
+
+    feature_mean: np.ndarray  # [23] float32
+    feature_std: np.ndarray  # [23] float32, >= MIN_STD (floored to 1)
+    exit_mean: np.ndarray  # [3] float32
+    exit_std: np.ndarray  # [3] float32
+
+    def to_json(self) -> dict:
+        """JSON form: lists of floats (float32 values, exactly representable)."""
+        return {k: [float(x) for x in v] for k, v in self._asdict().items()}
+
+    @classmethod
+    def from_json(cls, obj: dict) -> "Standardization":
+        """Inverse of :meth:`to_json`."""
+        return cls(**{k: np.asarray(obj[k], np.float32) for k in cls._fields})
+
+
+class Split(NamedTuple):
+    """The rows of one split, in memory."""
+
+    features: np.ndarray  # [n, 23] float32, raw
+    exits: np.ndarray  # [n, 3] float32, raw (scaled local frame)
+    absorption: np.ndarray  # [n] float32 in [0, 1]
+
+    @property
+    def size(self) -> int:
+        """Number of samples."""
+        return self.features.shape[0]
+
+
+class Batch(NamedTuple):
+    """A batch of raw samples."""
+
+    features: np.ndarray  # [B, 23] float32
+    exits: np.ndarray  # [B, 3] float32
+    absorption: np.ndarray  # [B] float32
+
+
+class Dataset(NamedTuple):
+    """A checked data set: manifest, its sha256, statistics and both splits."""
+
+    root: Path
+    manifest: dict
+    manifest_sha256: str
+    standardization: Standardization
+    train: Split
+    validation: Split
+
+
+def read_manifest(root: str | Path) -> tuple[dict, str]:
+    """Reads and checks ``root/manifest.json``.
+
+    Args:
+      root: data set folder.
+
+    Returns:
+      (manifest, sha256 hex digest of the manifest file's bytes).
+
+    Raises:
+      DataError: missing or unreadable manifest, another version, or a layout
+        whose feature / exit columns differ from this reader's.
+    """
+    path = Path(root) / "manifest.json"
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise DataError(f"{path}: cannot read the manifest ({e})") from e
+    try:
+        manifest = json.loads(raw)
+    except json.JSONDecodeError as e:
+        raise DataError(f"{path}: not valid JSON ({e})") from e
+    version = manifest.get("version")
+    if version != MANIFEST_VERSION:
+        raise DataError(
+            f"{path}: manifest version {version!r}; this reader reads {MANIFEST_VERSION}"
+        )
+    try:
+        features = tuple(manifest["layout"]["features"])
+        stats = manifest["statistics"]["train"]
+        shards = manifest["shards"]
+    except (KeyError, TypeError) as e:
+        raise DataError(f"{path}: missing manifest entry {e}") from e
+    if features != FEATURE_NAMES:
+        raise DataError(
+            f"{path}: layout.features is {list(features)}; expected {list(FEATURE_NAMES)}"
+        )
+    for group, columns in (
+        ("features", FEATURE_NAMES),
+        ("exits", EXIT_NAMES),
+        ("absorption", ("absorption",)),
+    ):
+        entry = stats.get(group, {})
+        if tuple(entry.get("columns", ())) != columns:
+            raise DataError(
+                f"{path}: statistics.train.{group}.columns is {entry.get('columns')}; "
+                f"expected {list(columns)}"
+            )
+        for key in ("mean", "std"):
+            values = np.asarray(entry.get(key, []), np.float64)
+            if values.shape != (len(columns),) or not np.all(np.isfinite(values)):
+                raise DataError(
+                    f"{path}: statistics.train.{group}.{key} must be {len(columns)} finite numbers"
+                )
+    if not shards:
+        raise DataError(f"{path}: the manifest lists no shards")
+    return manifest, hashlib.sha256(raw).hexdigest()
+
+
+def standardization_from_manifest(manifest: dict) -> Standardization:
+    """Training-split means and standard deviations (std < MIN_STD -> 1)."""
+    stats = manifest["statistics"]["train"]
+
+    def floored(std):
+        std = np.asarray(std, np.float64)
+        return np.where(std < MIN_STD, 1.0, std).astype(np.float32)
+
+    return Standardization(
+        feature_mean=np.asarray(stats["features"]["mean"], np.float32),
+        feature_std=floored(stats["features"]["std"]),
+        exit_mean=np.asarray(stats["exits"]["mean"], np.float32),
+        exit_std=floored(stats["exits"]["std"]),
+    )
+
+
+def _open(shard_dir: Path, file: str, dtype: np.dtype, shape: tuple) -> np.ndarray:
+    """Memory-maps one shard array and checks its dtype and shape (None = any)."""
+    path = shard_dir / file
+    try:
+        array = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
+        raise DataError(f"{shard_dir.name}: cannot read {file} ({e})") from e
+    if array.dtype != dtype:
+        raise DataError(
+            f"{shard_dir.name}: {file} has dtype {array.dtype}; expected {np.dtype(dtype)}"
+        )
+    if len(array.shape) != len(shape) or any(
+        want is not None and have != want for have, want in zip(array.shape, shape)
+    ):
+        pretty = tuple("n" if s is None else s for s in shape)
+        raise DataError(f"{shard_dir.name}: {file} has shape {array.shape}; expected {pretty}")
+    return array
+
+
+def _check_finite(shard: str, file: str, array: np.ndarray) -> None:
+    """Raises DataError naming the shard, file and first row with a NaN/inf."""
+    finite = np.isfinite(array)
+    if finite.ndim > 1:
+        finite = finite.all(axis=tuple(range(1, finite.ndim)))
+    bad = np.flatnonzero(~finite)
+    if bad.size:
+        raise DataError(
+            f"{shard}: {bad.size} row(s) with non-finite values in {file} (first: row {bad[0]})"
+        )
+
+
+def load_shard(root: Path, entry: dict) -> tuple[Split, Split]:
+    """Opens one shard, checks it against its manifest entry, returns (train, validation).
+
+    Raises:
+      DataError: naming the shard, on unreadable or mis-shaped arrays, sample
+        counts that disagree with the manifest, split codes other than 0/1,
+        non-finite values or absorption outside [0, 1].
+    """
+    name = entry["name"]
+    shard_dir = root / name
+    if not shard_dir.is_dir():
+        raise DataError(f"{name}: listed in the manifest but {shard_dir} is not a folder")
+    n = int(entry["samples"])
+    features = _open(shard_dir, "features.npy", np.float32, (None, len(FEATURE_NAMES)))
+    exits = _open(shard_dir, "exits.npy", np.float32, (None, len(EXIT_NAMES)))
+    absorption = _open(shard_dir, "absorption.npy", np.float32, (None,))
+    split = _open(shard_dir, "split.npy", np.uint8, (None,))
+    for file, array in (
+        ("features.npy", features),
+        ("exits.npy", exits),
+        ("absorption.npy", absorption),
+        ("split.npy", split),
+    ):
+        if array.shape[0] != n:
+            raise DataError(
+                f"{name}: {file} has {array.shape[0]} rows; the manifest says {n} samples"
+            )
+    split = np.asarray(split)
+    if np.any(split > SPLIT_VALIDATION):
+        raise DataError(f"{name}: split.npy holds codes other than 0 (train) and 1 (validation)")
+    is_train = split == SPLIT_TRAIN
+    counts = {"train_samples": int(is_train.sum()), "validation_samples": int(n - is_train.sum())}
+    for key, have in counts.items():
+        if int(entry[key]) != have:
+            raise DataError(f"{name}: split.npy has {have} {key}; the manifest says {entry[key]}")
+    for file, array in (
+        ("features.npy", features),
+        ("exits.npy", exits),
+        ("absorption.npy", absorption),
+    ):
+        _check_finite(name, file, array)
+    if np.any((absorption < 0) | (absorption > 1)):
+        raise DataError(f"{name}: absorption.npy has values outside [0, 1]")
+    return tuple(
+        Split(np.asarray(features[mask]), np.asarray(exits[mask]), np.asarray(absorption[mask]))
+        for mask in (is_train, ~is_train)
+    )
+
+
+def _concat(splits: list[Split]) -> Split:
+    return Split(*(np.ascontiguousarray(np.concatenate(cols)) for cols in zip(*splits)))
+
+
+def load_dataset(root: str | Path) -> Dataset:
+    """Reads and checks a whole data set.
+
+    Args:
+      root: folder holding manifest.json and the shards.
+
+    Returns:
+      The data set, both splits in memory. An evaluation set (``sss gen-data
+      --evaluation``: every sample in validation) loads with an empty
+      training split, and its ``standardization`` is then meaningless: use
+      the trained model's.
+
+    Raises:
+      DataError: on any mismatch with the manifest (see :func:`read_manifest`,
+        :func:`load_shard`).
+    """
+    root = Path(root)
+    manifest, sha = read_manifest(root)
+    train, validation = [], []
+    for entry in manifest["shards"]:
+        t, v = load_shard(root, entry)
+        train.append(t)
+        validation.append(v)
+    train, validation = _concat(train), _concat(validation)
+    count = manifest["statistics"]["train"]["features"].get("count")
+    if count is not None and int(count) != train.size:
+        raise DataError(
+            f"{root / 'manifest.json'}: statistics.train count {count} != "
+            f"{train.size} training samples in the shards"
+        )
+    return Dataset(root, manifest, sha, standardization_from_manifest(manifest), train, validation)
+
+
+class BatchOrder(NamedTuple):
+    """Deterministic batch order over a split: a function of (seed, step) only."""
+
+    seed: int
+    batch_size: int
+    num_samples: int
+
+    @property
+    def batches_per_epoch(self) -> int:
+        """Full batches per epoch (the remainder of each permutation is dropped)."""
+        return self.num_samples // self.batch_size
+
+    def position(self, step: int) -> tuple[int, int]:
+        """(epoch, batch index within the epoch) of a step."""
+        return divmod(step, self.batches_per_epoch)
+
+    def permutation(self, epoch: int) -> np.ndarray:
+        """Row order of one epoch, [num_samples] int64."""
+        return np.random.default_rng([self.seed, epoch]).permutation(self.num_samples)
+
+
+class BatchStream:
+    """Serves the batches of a :class:`BatchOrder`, caching the current epoch.
+
+    Args:
+      split: the rows to batch.
+      seed: data order seed.
+      batch_size: samples per batch.
+
+    Raises:
+      DataError: when the split holds fewer samples than one batch.
+    """
+
+    def __init__(self, split: Split, seed: int, batch_size: int):
+        if split.size < batch_size:
+            raise DataError(
+                f"the split holds {split.size} samples, fewer than one batch of {batch_size}"
+            )
+        self.split = split
+        self.order = BatchOrder(seed, batch_size, split.size)
+        self._epoch = -1
+        self._perm = np.empty(0, np.int64)
+
+    def batch(self, step: int) -> Batch:
+        """The batch consumed at training step ``step`` (0-based)."""
+        epoch, index = self.order.position(step)
+        if epoch != self._epoch:
+            self._epoch, self._perm = epoch, self.order.permutation(epoch)
+        rows = np.sort(
+            self._perm[index * self.order.batch_size : (index + 1) * self.order.batch_size]
+        )
+        return Batch(self.split.features[rows], self.split.exits[rows], self.split.absorption[rows])
+
+
+def fixed_batches(split: Split, batch_size: int, max_samples: int) -> list[Batch]:
+    """Up to ``max_samples`` rows of a split in full batches (validation).
+
+    Rows are taken with a fixed stride across the split so that a subset still
+    covers every shard; rows that do not fill a whole batch are left out.
+    """
+    n = min(split.size, max_samples) // batch_size * batch_size
+    if n == 0:
+        return []
+    rows = np.linspace(0, split.size - 1, n).round().astype(np.int64)
+    return [
+        Batch(split.features[r], split.exits[r], split.absorption[r])
+        for r in np.split(rows, n // batch_size)
+    ]

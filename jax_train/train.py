@@ -1,0 +1,733 @@
+"""Trains the learned BSSRDF (conditional VAE + absorption net) on ``sss gen-data`` output.
+
+Usage::
+
+    python jax_train/train.py --data data/v1 --out out/train-v1 --steps 1000000
+    python jax_train/train.py --data data/v1 --out out/train-v1 --steps 2000000 --resume
+
+Loss (Vicini et al. 2019, Eq. 19, with the weights and norms of the authors'
+TensorFlow code rather than the paper's Huber norm)::
+
+    L = KL(q(z | x, f) || N(0, I4))              batch mean of the per-sample KL
+      + 100  * MSE(g(f, z), x)                   exits standardised, mean over B x 3
+      + 5000 * MSE(a(f), absorption)             mean over B
+
+Optimiser: Adam (optax defaults b1 0.9, b2 0.999, eps 1e-8) after global-norm
+clipping at 100; learning rate lr * 0.8^floor(step / 100k), floored at lr / 8
+(the authors' schedule).
+
+Batch size and learning rate: the authors used batch 32 at lr 2e-4. On a
+2-core CPU a step at batch 32 is mostly per-step overhead (~800 steps/s, 25k
+samples/s), while batch 512 runs at ~300 steps/s (~155k samples/s), so the
+default is batch 512, paired with lr 1e-3 (square-root scaling of the
+authors' pair gives 2e-4 * sqrt(16) = 8e-4). Measured on shards 0-11 of
+data/v1 (1.4M training samples), 20k steps of batch 512: validation loss
+19.25 at lr 1e-3, 19.56 at 5e-4, 19.76 at 2e-4, no loss spikes; the authors'
+batch 32 / lr 2e-4 reached 19.89 after 50k steps in about the same wall time
+(81 s vs 89 s). The decay interval stays at 100k steps.
+
+Outputs in ``--out``: ``checkpoint.npz`` (every ``--checkpoint-minutes``, at
+the end and on Ctrl-C), ``log.csv`` (train rows every ``--log-every`` steps,
+validation rows every ``--val-every`` steps) and ``loss.png``; each is written
+to a temporary file and renamed into place, so a crash never leaves a torn
+file. ``--resume`` restores parameters, optimiser state, step, PRNG key and
+data position from the checkpoint and continues bit for bit as if the run had
+not stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+if __package__ in (None, ""):  # run as `python jax_train/train.py`
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from jax_train import data as data_lib  # noqa: E402
+from jax_train import model as model_lib  # noqa: E402
+
+CHECKPOINT_NAME = "checkpoint.npz"
+LOG_NAME = "log.csv"
+PLOT_NAME = "loss.png"
+#: Checkpoint file format version.
+CHECKPOINT_VERSION = 1
+
+
+class LossWeights(NamedTuple):
+    """Weights of the three loss terms (authors' code: 1, 100, 5000)."""
+
+    kl: float = 1.0
+    exit: float = 100.0
+    absorption: float = 5000.0
+
+
+class Schedule(NamedTuple):
+    """Optimiser hyper-parameters (authors' values except ``lr``, see module doc)."""
+
+    lr: float = 1e-3
+    decay_steps: int = 100_000
+    decay_rate: float = 0.8
+    floor_ratio: float = 1.0 / 8.0
+    clip_norm: float = 100.0
+
+
+class Metrics(NamedTuple):
+    """Scalar diagnostics of one step or one evaluation (all float32 [])."""
+
+    loss: jax.Array  # weighted total
+    kl: jax.Array  # batch mean of KL(q || N(0, I))
+    exit_mse: jax.Array  # MSE of standardised exit positions
+    absorption_mse: jax.Array  # MSE of absorption probabilities
+    absorption_mae: jax.Array  # mean |a(f) - absorption|
+    grad_norm: jax.Array  # global gradient norm before clipping (0 in evaluation)
+
+
+class TrainState(NamedTuple):
+    """Everything that determines the rest of a run."""
+
+    params: model_lib.Params
+    opt_state: optax.OptState
+    key: jax.Array  # typed PRNG key, split once per step
+    step: int  # steps taken so far; also the data position (data.BatchOrder)
+
+
+class RunConfig(NamedTuple):
+    """Settings that must agree between a run and its resumption."""
+
+    batch: int
+    seed: int
+    schedule: Schedule
+    weights: LossWeights
+    model: model_lib.ModelConfig
+    manifest_sha256: str
+    num_train: int
+
+    def to_json(self) -> dict:
+        """JSON form (nested NamedTuples become objects)."""
+        return {
+            "batch": self.batch,
+            "seed": self.seed,
+            "schedule": self.schedule._asdict(),
+            "weights": self.weights._asdict(),
+            "model": self.model.to_json(),
+            "manifest_sha256": self.manifest_sha256,
+            "num_train": self.num_train,
+        }
+
+
+def _mean_metrics(metrics: list[Metrics], drop: tuple[str, ...] = ()) -> dict[str, float]:
+    """Host-side means of a list of Metrics (device_get first to avoid op-by-op dispatch)."""
+    values = np.asarray(jax.device_get([tuple(m) for m in metrics]), np.float64)  # [n, fields]
+    return {k: float(v) for k, v in zip(Metrics._fields, values.mean(axis=0)) if k not in drop}
+
+
+# ---- Loss -------------------------------------------------------------------
+
+
+def kl_divergence(mean: jax.Array, log_variance: jax.Array) -> jax.Array:
+    """KL(N(mean, diag(exp(log_variance))) || N(0, I)) per sample.
+
+    Args:
+      mean: [B, k] float32.
+      log_variance: [B, k] float32.
+
+    Returns:
+      [B] float32: 0.5 * sum_j (mean_j^2 + exp(logvar_j) - 1 - logvar_j).
+
+    References:
+      Kingma, Welling. Auto-Encoding Variational Bayes. ICLR 2014, Appendix B.
+    """
+    return 0.5 * jnp.sum(jnp.square(mean) + jnp.exp(log_variance) - 1.0 - log_variance, axis=-1)
+
+
+def standardize(x: jax.Array, mean: np.ndarray, std: np.ndarray) -> jax.Array:
+    """(x - mean) / std, the exact ops of the exported graphs."""
+    return (x - mean) / std
+
+
+def loss_fn(
+    params: model_lib.Params,
+    batch: data_lib.Batch,
+    key: jax.Array,
+    stats: data_lib.Standardization,
+    weights: LossWeights,
+) -> tuple[jax.Array, Metrics]:
+    """Eq. 19 on one batch (authors' MSE form).
+
+    Args:
+      params: model parameters.
+      batch: raw features [B, 23], exits [B, 3], absorption [B].
+      key: PRNG key of the reparameterised z sample.
+      stats: training-split standardisation.
+      weights: loss term weights.
+
+    Returns:
+      (total loss [], metrics with grad_norm = 0).
+    """
+    features = standardize(batch.features, stats.feature_mean, stats.feature_std)  # [B, 23]
+    exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)  # [B, 3]
+    latent = model_lib.feature_net(params, features)  # [B, 64]
+    absorption = model_lib.absorption_net(params, latent)[:, 0]  # [B]
+    mean, log_variance = model_lib.encoder(params, exits, latent)  # [B, 4] x 2
+    eps = jax.random.normal(key, mean.shape, mean.dtype)
+    z = mean + jnp.exp(0.5 * log_variance) * eps  # reparameterisation trick
+    reconstruction = model_lib.decoder(params, latent, z)  # [B, 3]
+
+    kl = jnp.mean(kl_divergence(mean, log_variance))
+    exit_mse = jnp.mean(jnp.square(reconstruction - exits))
+    absorption_error = absorption - batch.absorption
+    absorption_mse = jnp.mean(jnp.square(absorption_error))
+    loss = weights.kl * kl + weights.exit * exit_mse + weights.absorption * absorption_mse
+    metrics = Metrics(
+        loss=loss,
+        kl=kl,
+        exit_mse=exit_mse,
+        absorption_mse=absorption_mse,
+        absorption_mae=jnp.mean(jnp.abs(absorption_error)),
+        grad_norm=jnp.zeros((), jnp.float32),
+    )
+    return loss, metrics
+
+
+# ---- Optimiser and step -----------------------------------------------------
+
+
+def learning_rate_schedule(schedule: Schedule) -> optax.Schedule:
+    """lr * decay_rate^floor(step / decay_steps), never below lr * floor_ratio."""
+    return optax.exponential_decay(
+        init_value=schedule.lr,
+        transition_steps=schedule.decay_steps,
+        decay_rate=schedule.decay_rate,
+        staircase=True,
+        end_value=schedule.lr * schedule.floor_ratio,
+    )
+
+
+def make_optimizer(schedule: Schedule) -> optax.GradientTransformation:
+    """Global-norm clipping, then Adam with the step-decayed learning rate."""
+    return optax.chain(
+        optax.clip_by_global_norm(schedule.clip_norm),
+        optax.scale_by_adam(),
+        optax.scale_by_learning_rate(learning_rate_schedule(schedule)),
+    )
+
+
+def make_train_step(
+    optimizer: optax.GradientTransformation,
+    stats: data_lib.Standardization,
+    weights: LossWeights,
+) -> Callable[..., tuple[model_lib.Params, optax.OptState, Metrics]]:
+    """Builds the pure training step.
+
+    Returns:
+      ``train_step(params, opt_state, batch, key) -> (params, opt_state,
+      metrics)``, not jitted (callers jit it, possibly inside a larger function).
+    """
+
+    def train_step(params, opt_state, batch, key):
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(params, batch, key, stats, weights)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        return params, opt_state, metrics._replace(grad_norm=optax.tree.norm(grads))
+
+    return train_step
+
+
+def make_advance(
+    train_step: Callable,
+) -> Callable[[TrainState, data_lib.Batch], tuple[TrainState, Metrics]]:
+    """Jitted ``advance(state, batch) -> (state, metrics)``: split the key, take a step.
+
+    ``state.step`` is a Python int and is incremented outside the jit.
+    """
+
+    @jax.jit
+    def _advance(params, opt_state, key, batch):
+        key, step_key = jax.random.split(key)
+        params, opt_state, metrics = train_step(params, opt_state, batch, step_key)
+        return params, opt_state, key, metrics
+
+    def advance(state: TrainState, batch: data_lib.Batch) -> tuple[TrainState, Metrics]:
+        params, opt_state, key, metrics = _advance(state.params, state.opt_state, state.key, batch)
+        return TrainState(params, opt_state, key, state.step + 1), metrics
+
+    return advance
+
+
+def make_evaluate(
+    stats: data_lib.Standardization, weights: LossWeights
+) -> Callable[[model_lib.Params, list[data_lib.Batch], jax.Array], dict[str, float]]:
+    """Builds ``evaluate(params, batches, key) -> {metric: mean over batches}``.
+
+    Batch i draws its z with the i-th key of ``split(key, len(batches))``: the
+    same key gives the same numbers, so validation curves are comparable
+    across steps and resumption.
+    """
+    eval_batch = jax.jit(lambda params, batch, key: loss_fn(params, batch, key, stats, weights)[1])
+
+    def evaluate(params, batches, key):
+        if not batches:
+            return {}
+        keys = jax.random.split(key, len(batches))
+        rows = jax.device_get([eval_batch(params, b, k) for b, k in zip(batches, keys)])
+        return _mean_metrics(rows, drop=("grad_norm",))
+
+    return evaluate
+
+
+def initial_state(run: RunConfig, optimizer: optax.GradientTransformation) -> TrainState:
+    """Fresh parameters and optimiser state; all randomness from ``run.seed``."""
+    params = model_lib.init_params(run.seed, run.model)
+    # jitted: op-by-op execution would compile each zeros_like separately.
+    opt_state = jax.jit(optimizer.init)(params)
+    return TrainState(params, opt_state, jax.random.key(run.seed), 0)
+
+
+def validation_key(seed: int) -> jax.Array:
+    """Fixed key of the validation z samples (independent of the training keys)."""
+    return jax.random.key(seed ^ 0x7A11D)
+
+
+# ---- Checkpoints, log and plot -----------------------------------------------
+
+
+def atomic_write_bytes(path: Path, payload: bytes) -> None:
+    """Writes ``path`` via a temporary file in the same folder and os.replace."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(payload)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(
+    path: Path,
+    state: TrainState,
+    run: RunConfig,
+    dataset_statistics: dict,
+    stats: data_lib.Standardization,
+    history: list[dict],
+) -> None:
+    """Atomically writes the full training state as an .npz.
+
+    Layout: ``params/<layer>.<weight|bias>`` arrays, ``opt_state/<i>`` leaves
+    (in jax.tree_util order of the optimiser state), ``key`` (PRNG key data,
+    uint32), ``step`` (int64 []) and ``meta`` (JSON: format version, run config,
+    the manifest's ``statistics.train``, standardisation, log history).
+    """
+    arrays: dict[str, np.ndarray] = {}
+    for name, value in model_lib.named_arrays(state.params).items():
+        arrays[f"params/{name}"] = value
+    for i, leaf in enumerate(jax.tree_util.tree_leaves(state.opt_state)):
+        arrays[f"opt_state/{i:03d}"] = np.asarray(leaf)
+    arrays["key"] = np.asarray(jax.random.key_data(state.key))
+    arrays["step"] = np.asarray(state.step, np.int64)
+    meta = {
+        "version": CHECKPOINT_VERSION,
+        "run": run.to_json(),
+        "dataset_statistics": dataset_statistics,
+        "standardization": stats.to_json(),
+        "history": history,
+    }
+    arrays["meta"] = np.asarray(json.dumps(meta))
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+class Checkpoint(NamedTuple):
+    """A checkpoint read back: state pieces plus its metadata."""
+
+    params: model_lib.Params
+    opt_leaves: list[np.ndarray]
+    key_data: np.ndarray  # uint32
+    step: int
+    meta: dict
+
+
+def load_checkpoint(path: str | Path) -> Checkpoint:
+    """Reads a checkpoint written by :func:`save_checkpoint`.
+
+    Raises:
+      ValueError: unreadable file, other format version or parameter shapes
+        that disagree with the stored model config.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: cannot read checkpoint ({e})") from e
+    meta = json.loads(str(arrays["meta"]))
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(
+            f"{path}: checkpoint version {meta.get('version')!r}; expected {CHECKPOINT_VERSION}"
+        )
+    config = model_lib.ModelConfig.from_json(meta["run"]["model"])
+    named = {k.removeprefix("params/"): v for k, v in arrays.items() if k.startswith("params/")}
+    try:
+        params = model_lib.from_named_arrays(named, config)
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from e
+    opt_leaves = [arrays[k] for k in sorted(k for k in arrays if k.startswith("opt_state/"))]
+    return Checkpoint(params, opt_leaves, arrays["key"], int(arrays["step"]), meta)
+
+
+def restore_state(ckpt: Checkpoint, optimizer: optax.GradientTransformation) -> TrainState:
+    """Rebuilds the TrainState, using a fresh optimiser state for the tree structure."""
+    template = optimizer.init(ckpt.params)
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    if len(leaves) != len(ckpt.opt_leaves):
+        raise ValueError(
+            f"checkpoint has {len(ckpt.opt_leaves)} optimiser leaves; expected {len(leaves)}"
+        )
+    restored = [jnp.asarray(v, dtype=t.dtype) for v, t in zip(ckpt.opt_leaves, leaves)]
+    opt_state = jax.tree_util.tree_unflatten(treedef, restored)
+    return TrainState(
+        ckpt.params, opt_state, jax.random.wrap_key_data(jnp.asarray(ckpt.key_data)), ckpt.step
+    )
+
+
+LOG_COLUMNS = (
+    "step",
+    "split",
+    "loss",
+    "kl",
+    "exit_mse",
+    "absorption_mse",
+    "absorption_mae",
+    "grad_norm",
+    "lr",
+    "samples_per_s",
+)
+
+
+def write_log(path: Path, history: list[dict]) -> None:
+    """Atomically writes the history as CSV (LOG_COLUMNS; blank where n/a)."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(
+        buffer, LOG_COLUMNS, restval="", extrasaction="ignore", lineterminator="\n"
+    )
+    writer.writeheader()
+    writer.writerows(history)
+    atomic_write_bytes(path, buffer.getvalue().encode())
+
+
+def write_plot(path: Path, history: list[dict]) -> None:
+    """Atomically writes the loss curves (train and validation, log scale) as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # A fixed layout: constrained_layout costs ~1 s per plot on 2 cores.
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.95, wspace=0.2, hspace=0.35)
+    terms = (
+        ("loss", "total loss"),
+        ("kl", "KL"),
+        ("exit_mse", "exit MSE (standardised)"),
+        ("absorption_mse", "absorption MSE"),
+    )
+    for ax, (key, title) in zip(axes.flat, terms):
+        for split, style in (("train", "-"), ("validation", "o-")):
+            rows = [r for r in history if r["split"] == split and r.get(key) not in (None, "")]
+            if rows:
+                ax.plot(
+                    [r["step"] for r in rows],
+                    [r[key] for r in rows],
+                    style,
+                    label=split,
+                    markersize=3,
+                )
+        ax.set_title(title)
+        ax.set_xlabel("step")
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+# ---- Main loop --------------------------------------------------------------
+
+
+class TrainOptions(NamedTuple):
+    """Command-line options of a training run (see ``--help``)."""
+
+    data: Path
+    out: Path
+    steps: int
+    batch: int = 512
+    seed: int = 0
+    resume: bool = False
+    schedule: Schedule = Schedule()
+    weights: LossWeights = LossWeights()
+    model: model_lib.ModelConfig = model_lib.ModelConfig()
+    checkpoint_minutes: float = 5.0
+    log_every: int = 100
+    val_every: int = 5000
+    val_samples: int = 65536
+    progress: bool = True
+
+
+def _differences(have: dict, want: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(have) | set(want)):
+        a, b = have.get(k), want.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k}: checkpoint {a!r}, now {b!r}")
+    return out
+
+
+def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
+    """Runs (or resumes) training up to ``opts.steps`` total steps.
+
+    Returns:
+      (final state, log history).
+
+    Raises:
+      data.DataError: on a bad data set or one without training samples.
+      ValueError: on a resume whose settings differ from the checkpoint's, or
+        an existing checkpoint without ``resume``.
+    """
+    dataset = data_lib.load_dataset(opts.data)
+    if dataset.train.size == 0:
+        raise data_lib.DataError(f"{opts.data}: the training split is empty (an evaluation set?)")
+    stats = dataset.standardization
+    run = RunConfig(
+        batch=opts.batch,
+        seed=opts.seed,
+        schedule=opts.schedule,
+        weights=opts.weights,
+        model=opts.model,
+        manifest_sha256=dataset.manifest_sha256,
+        num_train=dataset.train.size,
+    )
+    optimizer = make_optimizer(opts.schedule)
+    lr_at = jax.jit(learning_rate_schedule(opts.schedule))
+    opts.out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = opts.out / CHECKPOINT_NAME
+
+    history: list[dict] = []
+    if ckpt_path.exists():
+        if not opts.resume:
+            raise ValueError(
+                f"{ckpt_path} exists: pass --resume to continue it, or choose another --out"
+            )
+        ckpt = load_checkpoint(ckpt_path)
+        diffs = _differences(ckpt.meta["run"], json.loads(json.dumps(run.to_json())))
+        if diffs:
+            raise ValueError(
+                f"{ckpt_path}: cannot resume with different settings:\n  " + "\n  ".join(diffs)
+            )
+        state = restore_state(ckpt, optimizer)
+        history = ckpt.meta["history"]
+        print(f"resuming {ckpt_path} at step {state.step}", file=sys.stderr)
+    else:
+        if opts.resume:
+            print(f"--resume: no checkpoint in {opts.out}, starting from step 0", file=sys.stderr)
+        state = initial_state(run, optimizer)
+
+    stream = data_lib.BatchStream(dataset.train, opts.seed, opts.batch)
+    val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
+    val_key = validation_key(opts.seed)
+    advance = make_advance(make_train_step(optimizer, stats, opts.weights))
+    evaluate = make_evaluate(stats, opts.weights)
+
+    def checkpoint():
+        save_checkpoint(
+            ckpt_path, state, run, dataset.manifest["statistics"]["train"], stats, history
+        )
+        write_log(opts.out / LOG_NAME, history)
+        write_plot(opts.out / PLOT_NAME, history)
+
+    def validate():
+        if val_batches and not (
+            history and history[-1]["split"] == "validation" and history[-1]["step"] == state.step
+        ):
+            row = evaluate(state.params, val_batches, val_key)
+            history.append({"step": state.step, "split": "validation", **row})
+            return row
+        return None
+
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=opts.steps,
+        initial=state.step,
+        disable=not opts.progress,
+        unit="step",
+        dynamic_ncols=True,
+    )
+    pending: list[Metrics] = []
+    last_ckpt = time.monotonic()
+    last_log = (time.monotonic(), state.step)
+    try:
+        while state.step < opts.steps:
+            state, metrics = advance(state, stream.batch(state.step))
+            pending.append(metrics)
+            if state.step % opts.log_every == 0 or state.step == opts.steps:
+                row = _mean_metrics(pending)
+                now = time.monotonic()
+                rate = (state.step - last_log[1]) * opts.batch / max(now - last_log[0], 1e-9)
+                last_log = (now, state.step)
+                history.append(
+                    {
+                        "step": state.step,
+                        "split": "train",
+                        **row,
+                        "lr": float(lr_at(state.step - 1)),
+                        "samples_per_s": round(rate, 1),
+                    }
+                )
+                if not math.isfinite(row["loss"]):
+                    raise FloatingPointError(f"loss became {row['loss']} by step {state.step}")
+                bar.set_postfix(
+                    loss=f"{row['loss']:.3g}",
+                    kl=f"{row['kl']:.3g}",
+                    exit=f"{row['exit_mse']:.3g}",
+                    abs=f"{row['absorption_mse']:.2e}",
+                )
+                bar.update(len(pending))
+                pending = []
+            if state.step % opts.val_every == 0:
+                val = validate()
+                if val:
+                    bar.write(
+                        f"step {state.step}: validation loss {val['loss']:.4g} (kl {val['kl']:.3g}, "
+                        f"exit {val['exit_mse']:.3g}, abs {val['absorption_mse']:.3e})"
+                    )
+            if time.monotonic() - last_ckpt >= 60.0 * opts.checkpoint_minutes:
+                checkpoint()
+                last_ckpt = time.monotonic()
+        validate()
+    except KeyboardInterrupt:
+        bar.close()
+        # Metrics of the partial log window are dropped; parameters are exact.
+        checkpoint()
+        print(f"\ninterrupted: checkpoint at step {state.step} in {ckpt_path}", file=sys.stderr)
+        raise
+    bar.close()
+    checkpoint()
+    return state, history
+
+
+def parse_args(argv: list[str] | None = None) -> TrainOptions:
+    """Parses the command line into TrainOptions."""
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--data", type=Path, required=True, help="data set folder (manifest.json + shards)"
+    )
+    p.add_argument(
+        "--out", type=Path, required=True, help="run folder: checkpoint.npz, log.csv, loss.png"
+    )
+    p.add_argument(
+        "--steps", type=int, required=True, help="total steps to reach (also when resuming)"
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=TrainOptions._field_defaults["batch"],
+        help="samples per step (default 512; authors: 32)",
+    )
+    p.add_argument(
+        "--lr",
+        type=float,
+        default=Schedule().lr,
+        help="initial learning rate (default 1e-3; authors: 2e-4 at batch 32)",
+    )
+    p.add_argument(
+        "--decay-steps",
+        type=int,
+        default=Schedule().decay_steps,
+        help="steps between x0.8 decays (default 100000)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of initialisation, z samples and batch order"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from OUT/checkpoint.npz (starts fresh if there is none)",
+    )
+    p.add_argument(
+        "--checkpoint-minutes",
+        type=float,
+        default=5.0,
+        help="minutes between checkpoints (default 5)",
+    )
+    p.add_argument(
+        "--log-every", type=int, default=100, help="steps per train log row (default 100)"
+    )
+    p.add_argument(
+        "--val-every", type=int, default=5000, help="steps between validation passes (default 5000)"
+    )
+    p.add_argument(
+        "--val-samples", type=int, default=65536, help="validation samples per pass (default 65536)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    a = p.parse_args(argv)
+    for name in ("steps", "batch", "log_every", "val_every", "decay_steps"):
+        if getattr(a, name) <= 0:
+            p.error(f"--{name.replace('_', '-')} must be positive")
+    return TrainOptions(
+        data=a.data,
+        out=a.out,
+        steps=a.steps,
+        batch=a.batch,
+        seed=a.seed,
+        resume=a.resume,
+        schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
+        checkpoint_minutes=a.checkpoint_minutes,
+        log_every=a.log_every,
+        val_every=a.val_every,
+        val_samples=a.val_samples,
+        progress=not a.no_progress,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; returns the exit status."""
+    opts = parse_args(argv)
+    try:
+        state, history = train(opts)
+    except (data_lib.DataError, ValueError, FloatingPointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    last = {r["split"]: r for r in history}
+    summary = {
+        "step": state.step,
+        **{
+            split: {k: row.get(k) for k in ("loss", "kl", "exit_mse", "absorption_mse")}
+            for split, row in last.items()
+        },
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

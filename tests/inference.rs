@@ -1,0 +1,232 @@
+//! Both inference backends against each other and against the JAX outputs saved
+//! at export, on random and on real features; and every kind of bad input.
+//!
+//! The model is the shipped one in `models/` (SSS_MODEL_DIR overrides it).
+
+use std::path::{Path, PathBuf};
+
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use sss::inference::{BssrdfModel, NativeBackend, OrtBackend, EXIT, LATENT, Z};
+
+/// Largest accepted |difference| on latent features, absorption and exits.
+const TOLERANCE: f32 = 1e-4;
+
+fn model_dir() -> PathBuf {
+    std::env::var_os("SSS_MODEL_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("models"))
+}
+
+fn backends() -> (NativeBackend, OrtBackend) {
+    let dir = model_dir();
+    (NativeBackend::load(&dir).unwrap(), OrtBackend::load(&dir, 2).unwrap())
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+fn read(npz: &mut ndarray_npy::NpzReader<std::fs::File>, name: &str) -> Vec<f32> {
+    let array: Array2<f32> = npz.by_name(name).unwrap_or_else(|e| panic!("parity.npz: {name}: {e}"));
+    array.into_raw_vec_and_offset().0
+}
+
+/// Both backends reproduce the JAX outputs saved by the exporter.
+#[test]
+fn parity_with_jax() {
+    let file = std::fs::File::open(model_dir().join("parity.npz")).unwrap();
+    let mut npz = ndarray_npy::NpzReader::new(file).unwrap();
+    let (features, z) = (read(&mut npz, "features.npy"), read(&mut npz, "z.npy"));
+    let (latent, absorption, exit) = (
+        read(&mut npz, "latent.npy"),
+        read(&mut npz, "absorption.npy"),
+        read(&mut npz, "exit.npy"),
+    );
+    let rows = absorption.len();
+    let (mut native, mut ort) = backends();
+    for model in [&mut native as &mut dyn BssrdfModel, &mut ort] {
+        let (mut l, mut a, mut e) = (vec![0.0; rows * LATENT], vec![0.0; rows], vec![0.0; rows * EXIT]);
+        model.shade(&features, &mut l, &mut a).unwrap();
+        model.decode(&latent, &z, &mut e).unwrap();
+        let name = model.name();
+        assert!(
+            max_diff(&l, &latent) <= TOLERANCE,
+            "{name}: latent off by {}",
+            max_diff(&l, &latent)
+        );
+        assert!(
+            max_diff(&a, &absorption) <= TOLERANCE,
+            "{name}: absorption off by {}",
+            max_diff(&a, &absorption)
+        );
+        assert!(
+            max_diff(&e, &exit) <= TOLERANCE,
+            "{name}: exit off by {}",
+            max_diff(&e, &exit)
+        );
+    }
+}
+
+/// Native vs ONNX Runtime on `features` rows with random z; returns the max differences.
+fn compare(features: &[f32], seed: u64) -> [f32; 3] {
+    let rows = features.len() / 23;
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let z: Vec<f32> = (0..rows * Z).map(|_| rng.random_range(-3.0..3.0)).collect();
+    let (mut native, mut ort) = backends();
+    let mut outputs = Vec::new();
+    for model in [&mut native as &mut dyn BssrdfModel, &mut ort] {
+        let (mut l, mut a, mut e) = (vec![0.0; rows * LATENT], vec![0.0; rows], vec![0.0; rows * EXIT]);
+        model.shade(features, &mut l, &mut a).unwrap();
+        model.decode(&l, &z, &mut e).unwrap();
+        assert!(e.iter().chain(&l).chain(&a).all(|v| v.is_finite()));
+        outputs.push((l, a, e));
+    }
+    let ((l0, a0, e0), (l1, a1, e1)) = (&outputs[0], &outputs[1]);
+    [max_diff(l0, l1), max_diff(a0, a1), max_diff(e0, e1)]
+}
+
+/// 100 000 random inputs spread over the training distribution (mean +- 3 std
+/// of every feature, from the model's standardisation).
+#[test]
+fn native_matches_onnx_runtime_on_random_inputs() {
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model_dir().join("model.json")).unwrap()).unwrap();
+    let stats = &meta["standardization"]["features"];
+    let mean: Vec<f32> = stats["mean"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect();
+    let std: Vec<f32> = stats["std"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect();
+    let mut rng = Pcg64Mcg::seed_from_u64(1);
+    let rows = 100_000;
+    let features: Vec<f32> = (0..rows * 23)
+        .map(|i| mean[i % 23] + std[i % 23] * rng.random_range(-3.0..3.0))
+        .collect();
+    let d = compare(&features, 2);
+    assert!(
+        d.iter().all(|&d| d <= TOLERANCE),
+        "latent, absorption, exit differences {d:?}"
+    );
+}
+
+/// Real features, as `sss gen-data` writes them.
+#[test]
+fn native_matches_onnx_runtime_on_generated_features() {
+    let out = std::env::temp_dir().join(format!("sss-inference-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let mut params = sss::dataset::GenParams::new(512, 5);
+    params.shard_configs = 512;
+    sss::dataset::generate(&params, &out).unwrap();
+    let features: Array2<f32> = ndarray_npy::read_npy(out.join("shard-00000/features.npy")).unwrap();
+    let d = compare(features.as_slice().unwrap(), 3);
+    assert!(
+        d.iter().all(|&d| d <= TOLERANCE),
+        "latent, absorption, exit differences {d:?}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// A copy of the model folder to break.
+fn model_copy(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sss-model-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    for entry in std::fs::read_dir(model_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_file() {
+            std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
+        }
+    }
+    dir
+}
+
+fn load_error(dir: &Path) -> (String, String) {
+    let native = NativeBackend::load(dir)
+        .err()
+        .expect("native loads a broken model")
+        .to_string();
+    let ort = OrtBackend::load(dir, 1)
+        .err()
+        .expect("onnx loads a broken model")
+        .to_string();
+    (native, ort)
+}
+
+#[test]
+fn broken_models_are_clear_errors() {
+    // Missing folder.
+    let (native, ort) = load_error(Path::new("/nonexistent/model"));
+    assert!(native.contains("/nonexistent/model/model.json") && ort.contains("/nonexistent/model/model.json"));
+    // Truncated graph.
+    let dir = model_copy("truncated");
+    let graph = dir.join("features.onnx");
+    let bytes = std::fs::read(&graph).unwrap();
+    std::fs::write(&graph, &bytes[..bytes.len() / 2]).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("features.onnx") && ort.contains("features.onnx"),
+        "{native} / {ort}"
+    );
+    // A feature layout this build does not know.
+    let dir = model_copy("layout");
+    let meta = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    std::fs::write(dir.join("model.json"), meta.replacen("\"albedo_eff\"", "\"albedo\"", 1)).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("feature layout") && ort.contains("feature layout"),
+        "{native}"
+    );
+    // A newer format version.
+    let dir = model_copy("version");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("model.json")).unwrap()).unwrap();
+    let mut meta = meta;
+    meta["version"] = serde_json::json!(99);
+    std::fs::write(dir.join("model.json"), meta.to_string()).unwrap();
+    assert!(load_error(&dir).0.contains("version 99"));
+    // An initializer that model.json names but the graph lacks.
+    let dir = model_copy("names");
+    let meta = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    std::fs::write(
+        dir.join("model.json"),
+        meta.replace("\"feature_net.1.weight\"", "\"feature_net.9.weight\""),
+    )
+    .unwrap();
+    assert!(NativeBackend::load(&dir)
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("feature_net.9.weight"));
+}
+
+#[test]
+fn bad_buffers_and_non_finite_features_are_errors() {
+    let (mut native, mut ort) = backends();
+    for model in [&mut native as &mut dyn BssrdfModel, &mut ort] {
+        let mut features = vec![0.1f32; 4 * 23];
+        let (mut l, mut a, mut e) = (vec![0.0; 4 * LATENT], vec![0.0; 4], vec![0.0; 4 * EXIT]);
+        features[2 * 23 + 21] = f32::NAN;
+        let err = model.shade(&features, &mut l, &mut a).unwrap_err().to_string();
+        assert!(err.contains("row 2") && err.contains("non-finite g"), "{err}");
+        features[2 * 23 + 21] = 0.5;
+        assert!(model.shade(&features, &mut l[..10], &mut a).is_err());
+        assert!(model.shade(&features[..50], &mut l, &mut a).is_err());
+        assert!(model.decode(&l, &[0.0; 3], &mut e).is_err());
+        model.shade(&features, &mut l, &mut a).unwrap();
+        model.decode(&l, &[0.0; 16], &mut e).unwrap();
+        assert!(e.iter().all(|v| v.is_finite()));
+        // Empty batches are fine.
+        model.shade(&[], &mut [], &mut []).unwrap();
+        model.decode(&[], &[], &mut []).unwrap();
+    }
+}

@@ -1,0 +1,176 @@
+"""jax_train/train.py: learning a known answer, exact resumption, outputs and the CLI."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from jax_train import data as data_lib  # noqa: E402
+from jax_train import model as model_lib  # noqa: E402
+from jax_train import synthetic  # noqa: E402
+from jax_train import train as train_lib  # noqa: E402
+
+PYTHON = sys.executable
+# Each train() call builds new closures and so compiles its step again; the
+# persistent cache turns the repeats (same data, same shapes: same HLO) and
+# the CLI subprocesses into cache hits.
+JAX_CACHE = REPO / "target" / "jax-compilation-cache"
+jax.config.update("jax_compilation_cache_dir", str(JAX_CACHE))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+@pytest.fixture(scope="module")
+def sphere(tmp_path_factory):
+    """Exits on a sphere of radius 2, absorption 0.25 + 0.5 alpha_eff'; 8192 configs x 2 exits."""
+    spec = synthetic.SyntheticSpec(shards=2, configs_per_shard=4096, exits_per_config=2, radius=2.0)
+    return spec, synthetic.write_dataset(tmp_path_factory.mktemp("sphere") / "data", spec)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A few hundred samples: many epochs in few steps."""
+    return synthetic.write_dataset(
+        tmp_path_factory.mktemp("small") / "data",
+        synthetic.SyntheticSpec(shards=2, configs_per_shard=40, exits_per_config=8),
+    )
+
+
+def options(data: Path, out: Path, steps: int, **kw) -> train_lib.TrainOptions:
+    kw.setdefault("progress", False)
+    return train_lib.TrainOptions(data=data, out=out, steps=steps, **kw)
+
+
+def test_learns_the_known_answer(sphere, tmp_path):
+    spec, root = sphere
+    state, history = train_lib.train(
+        options(root, tmp_path / "run", 1000, batch=256, val_every=1000)
+    )
+    val = [r for r in history if r["split"] == "validation"]
+    train_rows = [r for r in history if r["split"] == "train"]
+    assert train_rows[-1]["loss"] < 0.2 * train_rows[0]["loss"]
+    assert val[-1]["step"] == 1000
+
+    ds = data_lib.load_dataset(root)
+    s, v = ds.standardization, ds.validation  # held-out configs
+    latent = model_lib.feature_net(
+        state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
+    )
+    absorption = np.asarray(model_lib.absorption_net(state.params, latent))[:, 0]
+    error = np.abs(absorption - synthetic.true_absorption(v.features, spec))
+    assert error.mean() < 0.02 and error.max() < 0.1, (error.mean(), error.max())
+
+    # Render-time sampling: z ~ N(0, I) through the decoder lands near the sphere.
+    z = jax.random.normal(jax.random.key(5), (v.size, 4))
+    exits = np.asarray(model_lib.decoder(state.params, latent, z)) * s.exit_std + s.exit_mean
+    radius = np.linalg.norm(exits, axis=1)
+    assert abs(np.median(radius) - spec.radius) < 0.15 * spec.radius, np.median(radius)
+    assert np.linalg.norm(exits.mean(0)) < 0.25 * spec.radius
+    # Reconstructions through the encoder's mean are much tighter.
+    exits_std = train_lib.standardize(v.exits, s.exit_mean, s.exit_std)
+    mean, _ = model_lib.encoder(state.params, exits_std, latent)
+    recon = np.asarray(model_lib.decoder(state.params, latent, mean)) * s.exit_std + s.exit_mean
+    assert np.median(np.linalg.norm(recon - v.exits, axis=1)) < 0.1 * spec.radius
+
+
+def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves((state.params, state.opt_state))] + [
+        np.asarray(jax.random.key_data(state.key))
+    ]
+
+
+def test_resume_is_bit_for_bit(small, tmp_path):
+    # 40 steps of batch 64 over 512 training rows: the break at step 13 is mid-epoch.
+    common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0)
+    whole, whole_history = train_lib.train(options(small, tmp_path / "whole", 40, **common))
+    train_lib.train(options(small, tmp_path / "split", 13, **common))
+    resumed, resumed_history = train_lib.train(
+        options(small, tmp_path / "split", 40, resume=True, **common)
+    )
+    assert resumed.step == whole.step == 40
+    for a, b in zip(_leaves(whole), _leaves(resumed), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # The logged numbers agree too (validation rows at 10, 20, 30, 40 and the end).
+    pick = lambda h: [
+        (r["step"], r["split"], r["loss"]) for r in h if r["step"] % 10 == 0
+    ]  # noqa: E731
+    assert pick(resumed_history) == pick(whole_history)
+    # The checkpoint holds the final state exactly.
+    ckpt = train_lib.load_checkpoint(tmp_path / "split" / "checkpoint.npz")
+    restored = train_lib.restore_state(ckpt, train_lib.make_optimizer(train_lib.Schedule()))
+    for a, b in zip(_leaves(whole), _leaves(restored), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_outputs_are_written_atomically(small, tmp_path):
+    out = tmp_path / "run"
+    _, history = train_lib.train(options(small, out, 30, batch=64, val_every=10, log_every=10))
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz", "log.csv", "loss.png"]
+    rows = list(csv.DictReader((out / "log.csv").open()))
+    assert [(int(r["step"]), r["split"]) for r in rows] == [
+        (10, "train"), (10, "validation"), (20, "train"), (20, "validation"), (30, "train"), (30, "validation")
+    ]  # fmt: skip
+    assert float(rows[0]["lr"]) == pytest.approx(1e-3)
+    assert (out / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_resume_refuses_other_settings_and_overwrites(small, tmp_path):
+    out = tmp_path / "run"
+    train_lib.train(options(small, out, 5, batch=64))
+    with pytest.raises(ValueError, match="pass --resume"):
+        train_lib.train(options(small, out, 10, batch=64))
+    with pytest.raises(ValueError, match=r"batch: checkpoint 64, now 32"):
+        train_lib.train(options(small, out, 10, batch=32, resume=True))
+    with pytest.raises(ValueError, match=r"schedule\.lr: checkpoint 0\.001, now 0\.002"):
+        train_lib.train(
+            options(small, out, 10, batch=64, resume=True, schedule=train_lib.Schedule(lr=2e-3))
+        )
+
+
+def test_checkpoint_with_wrong_shapes_is_refused(small, tmp_path):
+    out = tmp_path / "run"
+    train_lib.train(options(small, out, 2, batch=64))
+    path = out / "checkpoint.npz"
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["params/decoder.0.weight"] = arrays["params/decoder.0.weight"][:-1]
+    np.savez(path, **arrays)
+    with pytest.raises(
+        ValueError,
+        match=r"decoder\.0\.weight has shape \(67, 64\); the model config expects \(68, 64\)",
+    ):
+        train_lib.load_checkpoint(path)
+
+
+def test_cli_trains_on_gen_data_output_and_resumes(sss_bin, tmp_path):
+    data = tmp_path / "data"
+    subprocess.run(
+        [str(sss_bin), "gen-data", "--configs", "128", "--seed", "5", "--configs-per-instance", "16",
+         "--shard-configs", "64", "--threads", "2", "--out", str(data)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    out = tmp_path / "run"
+    cmd = [PYTHON, str(REPO / "jax_train" / "train.py"), "--data", str(data), "--out", str(out), "--batch", "64",
+           "--log-every", "10", "--val-every", "20", "--no-progress"]  # fmt: skip
+    env = dict(
+        os.environ,
+        JAX_COMPILATION_CACHE_DIR=str(JAX_CACHE),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+    )
+    first = subprocess.run(cmd + ["--steps", "20"], capture_output=True, text=True, env=env)
+    assert first.returncode == 0, first.stderr
+    second = subprocess.run(
+        cmd + ["--steps", "30", "--resume"], capture_output=True, text=True, env=env
+    )
+    assert second.returncode == 0, second.stderr
+    assert "resuming" in second.stderr and '"step": 30' in second.stdout
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz", "log.csv", "loss.png"]

@@ -1,0 +1,217 @@
+"""Networks, loss and optimiser of jax_train (no data set, no training loop)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from jax_train import data as data_lib  # noqa: E402
+from jax_train import model as model_lib  # noqa: E402
+from jax_train import train as train_lib  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def params():
+    return model_lib.init_params(0)
+
+
+def test_default_sizes_are_the_authors(params):
+    shapes = {k: v.shape for k, v in model_lib.named_arrays(params).items()}
+    assert shapes == {
+        "feature_net.0.weight": (23, 64), "feature_net.0.bias": (64,),
+        "feature_net.1.weight": (64, 64), "feature_net.1.bias": (64,),
+        "feature_net.2.weight": (64, 64), "feature_net.2.bias": (64,),
+        "absorption_net.0.weight": (64, 32), "absorption_net.0.bias": (32,),
+        "absorption_net.1.weight": (32, 1), "absorption_net.1.bias": (1,),
+        "decoder.0.weight": (68, 64), "decoder.0.bias": (64,),
+        "decoder.1.weight": (64, 64), "decoder.1.bias": (64,),
+        "decoder.2.weight": (64, 64), "decoder.2.bias": (64,),
+        "decoder.3.weight": (64, 3), "decoder.3.bias": (3,),
+        "encoder.0.weight": (67, 64), "encoder.0.bias": (64,),
+        "encoder.1.weight": (64, 64), "encoder.1.bias": (64,),
+        "encoder.2.weight": (64, 64), "encoder.2.bias": (64,),
+        "encoder.3.weight": (64, 8), "encoder.3.bias": (8,),
+    }  # fmt: skip
+    # The paper's "~153 KiB of weights" (Sec. 5): 38 092 float32 = 149 KiB.
+    assert model_lib.num_parameters(params) == 38_092
+    assert all(v.dtype == np.float32 for v in model_lib.named_arrays(params).values())
+
+
+def test_network_output_shapes_and_ranges(params):
+    b = 7
+    x = jax.random.normal(jax.random.key(1), (b, 23))
+    latent = model_lib.feature_net(params, x)
+    assert latent.shape == (b, 64) and bool(jnp.all(latent >= 0))
+    absorption = model_lib.absorption_net(params, latent)
+    assert absorption.shape == (b, 1) and bool(jnp.all((absorption >= 0) & (absorption <= 1)))
+    z = jax.random.normal(jax.random.key(2), (b, 4))
+    assert model_lib.decoder(params, latent, z).shape == (b, 3)
+    mean, log_variance = model_lib.encoder(params, jnp.ones((b, 3)), latent)
+    assert mean.shape == (b, 4) and log_variance.shape == (b, 4)
+
+
+def test_configurable_widths_and_depths():
+    config = model_lib.ModelConfig(
+        feature_widths=(32, 16),
+        absorption_widths=(8, 8),
+        decoder_widths=(24,),
+        encoder_widths=(12, 12),
+        latent_dim=2,
+    )
+    params = model_lib.init_params(0, config)
+    assert [layer.weight.shape for layer in params["feature_net"]] == [(23, 32), (32, 16)]
+    assert [layer.weight.shape for layer in params["absorption_net"]] == [(16, 8), (8, 8), (8, 1)]
+    assert [layer.weight.shape for layer in params["decoder"]] == [(18, 24), (24, 3)]
+    assert [layer.weight.shape for layer in params["encoder"]] == [(19, 12), (12, 12), (12, 4)]
+    latent = model_lib.feature_net(params, jnp.zeros((5, 23)))
+    assert model_lib.decoder(params, latent, jnp.zeros((5, 2))).shape == (5, 3)
+    assert config.activations()["absorption_net"] == ("relu", "relu", "sigmoid")
+    assert model_lib.ModelConfig.from_json(config.to_json()) == config
+
+
+def test_glorot_uniform_init_is_deterministic(params):
+    again = model_lib.named_arrays(model_lib.init_params(0))
+    for name, value in model_lib.named_arrays(params).items():
+        np.testing.assert_array_equal(value, again[name])
+        if name.endswith(".bias"):
+            assert not value.any()
+        else:
+            limit = np.sqrt(6.0 / sum(value.shape))
+            assert np.abs(value).max() <= limit
+            assert np.abs(value).max() > 0.9 * limit  # spans the interval
+    other = model_lib.named_arrays(model_lib.init_params(1))
+    assert not np.array_equal(other["decoder.0.weight"], again["decoder.0.weight"])
+
+
+def test_named_arrays_round_trip_and_shape_check(params):
+    named = model_lib.named_arrays(params)
+    back = model_lib.from_named_arrays(named, model_lib.ModelConfig())
+    for a, b in zip(jax.tree_util.tree_leaves(back), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_array_equal(a, b)
+    bad = dict(named, **{"decoder.0.weight": np.zeros((67, 64), np.float32)})
+    with pytest.raises(ValueError, match=r"decoder\.0\.weight has shape \(67, 64\)"):
+        model_lib.from_named_arrays(bad, model_lib.ModelConfig())
+
+
+def test_kl_matches_the_closed_form_of_two_gaussians():
+    rng = np.random.default_rng(0)
+    mean = rng.normal(size=(16, 4))
+    log_variance = rng.normal(scale=0.7, size=(16, 4))
+    got = np.asarray(train_lib.kl_divergence(jnp.asarray(mean), jnp.asarray(log_variance)))
+    # KL(N(m, S) || N(0, I)) = 1/2 (tr S + m^T m - k - log det S), S diagonal.
+    for i in range(16):
+        cov = np.diag(np.exp(log_variance[i]))
+        want = 0.5 * (np.trace(cov) + mean[i] @ mean[i] - 4 - np.log(np.linalg.det(cov)))
+        assert got[i] == pytest.approx(want, rel=1e-5)
+    assert np.asarray(train_lib.kl_divergence(jnp.zeros((3, 4)), jnp.zeros((3, 4)))).tolist() == [
+        0,
+        0,
+        0,
+    ]
+
+
+def test_kl_agrees_with_a_monte_carlo_estimate():
+    mean, log_variance = np.array([0.5, -1.0, 0.2, 0.0]), np.array([-0.5, 0.3, 0.0, -1.2])
+    std = np.exp(0.5 * log_variance)
+    z = mean + std * np.random.default_rng(1).standard_normal((400_000, 4))
+    log_q = -0.5 * np.sum(((z - mean) / std) ** 2 + log_variance + np.log(2 * np.pi), axis=1)
+    log_p = -0.5 * np.sum(z**2 + np.log(2 * np.pi), axis=1)
+    closed = float(
+        train_lib.kl_divergence(jnp.asarray(mean[None]), jnp.asarray(log_variance[None]))[0]
+    )
+    assert np.mean(log_q - log_p) == pytest.approx(closed, abs=0.01)
+
+
+def test_loss_is_kl_plus_weighted_mses(params):
+    stats = data_lib.Standardization(
+        np.zeros(23, np.float32),
+        np.ones(23, np.float32),
+        np.zeros(3, np.float32),
+        np.full(3, 2.0, np.float32),
+    )
+    rng = np.random.default_rng(0)
+    batch = data_lib.Batch(
+        rng.normal(size=(32, 23)).astype(np.float32),
+        rng.normal(size=(32, 3)).astype(np.float32),
+        rng.uniform(size=32).astype(np.float32),
+    )
+    key = jax.random.key(3)
+    loss, m = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights())
+    assert float(loss) == pytest.approx(
+        float(m.kl + 100 * m.exit_mse + 5000 * m.absorption_mse), rel=1e-6
+    )
+    # The absorption term by hand.
+    latent = model_lib.feature_net(params, jnp.asarray(batch.features))
+    a = np.asarray(model_lib.absorption_net(params, latent))[:, 0]
+    assert float(m.absorption_mse) == pytest.approx(np.mean((a - batch.absorption) ** 2), rel=1e-5)
+    # Only the KL term with zero weights elsewhere.
+    only_kl, m2 = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(1.0, 0.0, 0.0))
+    assert float(only_kl) == pytest.approx(float(m2.kl))
+
+
+def test_learning_rate_schedule_is_the_authors():
+    lr = train_lib.learning_rate_schedule(train_lib.Schedule(lr=2e-4))
+    assert float(lr(0)) == pytest.approx(2e-4)
+    assert float(lr(99_999)) == pytest.approx(2e-4)
+    assert float(lr(100_000)) == pytest.approx(1.6e-4)
+    assert float(lr(250_000)) == pytest.approx(2e-4 * 0.64)
+    assert float(lr(900_000)) == pytest.approx(2e-4 * 0.8**9)  # 0.134 > 1/8
+    assert float(lr(1_000_000)) == pytest.approx(2e-4 / 8)  # 0.8^10 = 0.107: floored
+    assert float(lr(10_000_000)) == pytest.approx(2e-4 / 8)
+
+
+def test_optimizer_is_clip_at_100_then_adam():
+    schedule = train_lib.Schedule(lr=1e-3)
+    params = {"w": jnp.zeros(4)}
+    grads = [{"w": jnp.array([300.0, 400.0, 0.0, 0.0])}, {"w": jnp.array([0.6, -0.8, 0.1, 0.0])}]
+
+    def run(opt):
+        state, out = opt.init(params), []
+        for g in grads:
+            u, state = opt.update(g, state, params)
+            out.append(np.asarray(u["w"]))
+        return out
+
+    ours = run(train_lib.make_optimizer(schedule))
+    reference = run(optax.chain(optax.clip_by_global_norm(100.0), optax.adam(1e-3)))
+    unclipped = run(optax.adam(1e-3))
+    for a, b in zip(ours, reference):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
+    # The clipped first gradient (norm 500 -> 100) leaves smaller moments behind.
+    assert not np.allclose(ours[1], unclipped[1], rtol=1e-3)
+
+
+def test_train_step_is_pure_and_lowers_the_loss(params):
+    stats = data_lib.Standardization(
+        np.zeros(23, np.float32),
+        np.ones(23, np.float32),
+        np.zeros(3, np.float32),
+        np.ones(3, np.float32),
+    )
+    rng = np.random.default_rng(0)
+    batch = data_lib.Batch(
+        rng.normal(size=(64, 23)).astype(np.float32),
+        rng.normal(size=(64, 3)).astype(np.float32),
+        np.full(64, 0.3, np.float32),
+    )
+    opt = train_lib.make_optimizer(train_lib.Schedule(lr=1e-3))
+    step = jax.jit(train_lib.make_train_step(opt, stats, train_lib.LossWeights()))
+    opt_state = opt.init(params)
+    key = jax.random.key(0)
+    p1, s1, m1 = step(params, opt_state, batch, key)
+    p1b, _, m1b = step(params, opt_state, batch, key)
+    for a, b in zip(jax.tree_util.tree_leaves(p1), jax.tree_util.tree_leaves(p1b)):
+        np.testing.assert_array_equal(a, b)  # same inputs, same outputs
+    assert float(m1.grad_norm) > 0
+    p, s = p1, s1
+    for i in range(30):
+        p, s, m = step(p, s, batch, jax.random.key(i))
+    assert float(m.loss) < 0.5 * float(m1.loss)
