@@ -131,6 +131,7 @@ const CHUNK: usize = 1024;
 
 /// Where a path starts: world entry point, and the walk's boundary, start point,
 /// direction and the map of its coordinates back to world space.
+#[derive(Clone, Copy)]
 struct Entry {
     world_point: DVec3,
     start: DVec3,
@@ -208,7 +209,7 @@ impl Prepared {
             if self.exact_poly.is_some() {
                 return Some((DVec3::ZERO, DVec3::Z));
             }
-            let (lo, hi) = self.mesh.bounds();
+            let (lo, hi) = self.bvh.bounds();
             let centre = ((lo + hi) * 0.5).as_dvec3();
             let reach = f64::from((hi - lo).length()) * 2.0;
             let hit = self
@@ -232,7 +233,8 @@ impl Prepared {
             if n.dot(d) < 0.0 {
                 // Unoccluded from the beam's side: nothing between the point and the source.
                 let p = s.position.as_dvec3();
-                let far = p - d * f64::from(self.mesh.bounds().1.length() + self.mesh.bounds().0.length() + 1.0) * 4.0;
+                let (lo, hi) = self.bvh.bounds();
+                let far = p - d * f64::from((hi - lo).length() + 1.0) * 2.0;
                 if !self.bvh.segment_occluded(p.as_vec3(), far.as_vec3(), 1e-4) {
                     return Some((p, n));
                 }
@@ -309,25 +311,40 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
     crate::error::check_range("eta", config.eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
     let start = Instant::now();
     let prepared = prepare(config)?;
+    // A beam at one point enters the same way every time: fit and refract once.
+    let fixed = match config.incidence.uniform {
+        false => Some(prepared.entry(config, &mut Pcg64Mcg::seed_from_u64(config.seed))?),
+        true => None,
+    };
     let chunks = config.paths.div_ceil(CHUNK);
     let mut stats = (0..chunks)
         .into_par_iter()
         .map(|c| {
             let mut rng = Pcg64Mcg::seed_from_u64(config.seed ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
             let n = CHUNK.min(config.paths - c * CHUNK);
-            run_chunk(config, &prepared, n, &mut rng)
+            run_chunk(config, &prepared, fixed, n, &mut rng)
         })
         .try_reduce(TraceStats::default, |a, b| Ok(a.merge(b)))?;
     stats.seconds = start.elapsed().as_secs_f64();
     Ok(stats)
 }
 
-fn run_chunk(config: &TraceConfig, prepared: &Prepared, n: usize, rng: &mut Pcg64Mcg) -> Result<TraceStats> {
+fn run_chunk(
+    config: &TraceConfig,
+    prepared: &Prepared,
+    fixed: Option<Option<Entry>>,
+    n: usize,
+    rng: &mut Pcg64Mcg,
+) -> Result<TraceStats> {
     let mut stats = TraceStats::default();
     let mesh_boundary = MeshBoundary::new(&prepared.mesh, &prepared.bvh);
     for _ in 0..n {
         stats.paths += 1;
-        let Some(entry) = prepared.entry(config, rng)? else {
+        let entry = match fixed {
+            Some(entry) => entry,
+            None => prepared.entry(config, rng)?,
+        };
+        let Some(entry) = entry else {
             stats.rejected_entries += 1;
             stats.paths -= 1;
             continue;

@@ -33,6 +33,8 @@ pub struct Hit {
 /// maximum distance; `t_min` guards against re-hitting the surface a ray starts on.
 pub struct Bvh {
     bvh: Bvh2,
+    /// Bounds of the mesh (min, max), kept for O(1) scale queries.
+    bounds: (Vec3, Vec3),
     /// Triangles in BVH order, so a leaf's primitives are contiguous in memory.
     triangles: Vec<Triangle>,
 }
@@ -47,7 +49,16 @@ impl Bvh {
             .collect();
         let bvh = build_bvh2(&source, BvhBuildParams::medium_build(), &mut Duration::default());
         let triangles = bvh.primitive_indices.iter().map(|&i| source[i as usize]).collect();
-        Bvh { bvh, triangles }
+        Bvh {
+            bvh,
+            bounds: mesh.bounds(),
+            triangles,
+        }
+    }
+
+    /// Bounds (min, max) of the mesh the BVH was built over.
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        self.bounds
     }
 
     /// Closest hit with t in [t_min, t_max].

@@ -128,7 +128,7 @@ pub struct MeshBoundary<'a> {
 
 impl<'a> MeshBoundary<'a> {
     pub fn new(mesh: &'a TriangleMesh, bvh: &'a Bvh) -> Self {
-        let (lo, hi) = mesh.bounds();
+        let (lo, hi) = bvh.bounds();
         let magnitude = f64::from(lo.abs().max(hi.abs()).max_element());
         MeshBoundary {
             mesh,
