@@ -28,13 +28,10 @@ SAMPLES = 4096
 MESH_FAMILY = 7  # configs.npy 'family' of user meshes (after the 7 procedural families)
 
 
-def mean_distance(a: np.ndarray, b: np.ndarray, chunk: int = 1024) -> float:
-    """E|a_i - b_j| over all pairs, in float64, chunked to bound memory."""
-    total = 0.0
-    for i in range(0, len(a), chunk):
-        d = a[i : i + chunk, None, :] - b[None, :, :]
-        total += np.sqrt((d * d).sum(-1)).sum()
-    return total / (len(a) * len(b))
+def mean_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """E|a_i - b_j| over all pairs, float64: |a - b|^2 = |a|^2 + |b|^2 - 2 a.b by one matrix product."""
+    squared = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (a @ b.T)
+    return float(np.sqrt(np.maximum(squared, 0.0)).mean())
 
 
 def energy_distance(x: np.ndarray, y: np.ndarray, xx: float | None = None) -> float:
@@ -89,7 +86,7 @@ def main() -> None:
         rows.append(
             {
                 "config": int(config["config"]),
-                "mesh": config["family"] == MESH_FAMILY,
+                "mesh": bool(config["family"] == MESH_FAMILY),
                 "albedo_eff": config["albedo_eff"],
                 "g": config["g"],
                 "model_distance": energy_distance(a, model, aa),

@@ -15,9 +15,10 @@ Writes into ``--out``:
   ``exit.mean``.
 * ``model.json``: the metadata below (:func:`read_metadata` checks it against
   the graphs).
-* ``parity.npz``: 1000 fixed inputs and the JAX outputs for them (``features``
-  [1000, 23], ``z`` [1000, 4], ``latent`` [1000, 64], ``absorption``
-  [1000, 1], ``exit`` [1000, 3], all float32), for Rust-side parity tests.
+* ``parity.npz``: 256 fixed inputs (few, since models/ ships it) and the JAX
+  outputs for them (``features`` [256, 23], ``z`` [256, 4], ``latent``
+  [256, 64], ``absorption`` [256, 1], ``exit`` [256, 3], all float32), for
+  Rust-side parity tests.
 
 B is a dynamic dimension (``dim_param`` "B").
 

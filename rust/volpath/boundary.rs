@@ -37,7 +37,7 @@ pub enum Flight {
 
 /// What the random walk needs of a boundary.
 pub trait Boundary {
-    /// The fate of the ray from `origin` (strictly inside) along unit `d` over a
+    /// The fate of the ray from `origin` (inside) along unit `d` over a
     /// free flight of `t_max`.
     fn exit(&self, origin: DVec3, d: DVec3, t_max: f64) -> Flight;
 }
@@ -89,7 +89,10 @@ impl PolyBoundary {
 
 impl Boundary for PolyBoundary {
     fn exit(&self, origin: DVec3, d: DVec3, t_max: f64) -> Flight {
-        if self.poly.eval(origin) >= 0.0 {
+        // Strictly inside, or exactly on P = 0 heading in (the entry point of
+        // the polynomial tracer, where c_1 = 0 makes P(0) = 0).
+        let value = self.poly.eval(origin);
+        if value > 0.0 || (value == 0.0 && self.poly.gradient(origin).dot(d) >= 0.0) {
             return Flight::Leaked;
         }
         let mut t_prev = 0.0;
