@@ -59,10 +59,9 @@ impl MeshArg {
     }
 }
 
+/// A homogeneous medium.
 #[derive(Args)]
-struct FitArgs {
-    #[command(flatten)]
-    mesh: MeshArg,
+struct MediumArgs {
     /// Extinction coefficient sigma_t (inverse scene units).
     #[arg(long)]
     sigma_t: f64,
@@ -72,6 +71,20 @@ struct FitArgs {
     /// Henyey-Greenstein anisotropy in (-1, 1).
     #[arg(long, default_value_t = 0.0)]
     g: f64,
+}
+
+impl MediumArgs {
+    fn medium(&self) -> Result<Medium> {
+        Medium::new(self.sigma_t, self.albedo, self.g)
+    }
+}
+
+#[derive(Args)]
+struct FitArgs {
+    #[command(flatten)]
+    mesh: MeshArg,
+    #[command(flatten)]
+    medium: MediumArgs,
     /// Seed of the point sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -89,7 +102,7 @@ fn fit(args: &FitArgs) -> Result<()> {
             mesh.name, topology.boundary_edges
         );
     }
-    let medium = Medium::new(args.sigma_t, args.albedo, args.g)?;
+    let medium = args.medium.medium()?;
     let sigma_n = medium.sigma_n();
     let descriptors = VertexDescriptors::precompute(&mesh, sigma_n, &FitOptions::PAPER, args.seed)?;
     let s = &descriptors.stats;
@@ -152,12 +165,8 @@ struct TraceArgs {
     /// Boundary the walk runs inside: the exact or fitted polynomial, or the mesh.
     #[arg(long, value_enum, default_value_t = BoundaryArg::Poly)]
     boundary: BoundaryArg,
-    #[arg(long)]
-    sigma_t: f64,
-    #[arg(long)]
-    albedo: f64,
-    #[arg(long, default_value_t = 0.0)]
-    g: f64,
+    #[command(flatten)]
+    medium: MediumArgs,
     /// Relative index of refraction (medium / outside).
     #[arg(long, default_value_t = 1.0)]
     eta: f64,
@@ -219,7 +228,7 @@ fn trace(args: &TraceArgs) -> Result<()> {
             BoundaryArg::Poly => BoundaryKind::Poly,
             BoundaryArg::Mesh => BoundaryKind::Mesh,
         },
-        medium: Medium::new(args.sigma_t, args.albedo, args.g)?,
+        medium: args.medium.medium()?,
         eta: args.eta,
         incidence: Incidence {
             theta: args.theta.to_radians(),
