@@ -4,9 +4,13 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-/// Runs `write` on a temporary sibling of `path`, then renames it into place
-/// (atomic on POSIX file systems). On failure the temporary file is removed.
+/// Runs `write` on a temporary sibling of `path` (creating its folder), then
+/// renames it into place (atomic on POSIX file systems). On failure the
+/// temporary file is removed.
 pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    }
     let tmp = temporary_sibling(path);
     let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
     if result.is_err() {
@@ -46,8 +50,9 @@ mod tests {
         assert!(err.is_err());
         assert!(!path.exists());
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
-        write_npy_f32(&path, 2, 3, vec![1.0; 6]).unwrap();
-        let back: ndarray::Array2<f32> = ndarray_npy::read_npy(&path).unwrap();
+        let nested = dir.join("new/folder/out.npy");
+        write_npy_f32(&nested, 2, 3, vec![1.0; 6]).unwrap();
+        let back: ndarray::Array2<f32> = ndarray_npy::read_npy(&nested).unwrap();
         assert_eq!(back.shape(), &[2, 3]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
