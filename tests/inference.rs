@@ -230,3 +230,30 @@ fn bad_buffers_and_non_finite_features_are_errors() {
         model.decode(&[], &[], &mut []).unwrap();
     }
 }
+
+/// Without ONNX Runtime, `--backend auto` says so in one line and runs the
+/// native backend; `--backend onnx` fails with the same message.
+#[test]
+fn missing_onnx_runtime_falls_back_or_fails() {
+    let run = |backend: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_sss"))
+            .args(["bench-infer", "--seconds", "0.001", "--backend", backend, "--model"])
+            .arg(model_dir())
+            .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")
+            .output()
+            .unwrap()
+    };
+    let auto = run("auto");
+    let stderr = String::from_utf8_lossy(&auto.stderr);
+    assert!(auto.status.success(), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("/nonexistent/libonnxruntime.so") && stderr.contains("native backend"),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&auto.stdout);
+    assert!(stdout.contains("native") && !stdout.contains("onnx "), "{stdout}");
+    let onnx = run("onnx");
+    assert!(!onnx.status.success());
+    assert!(String::from_utf8_lossy(&onnx.stderr).contains("/nonexistent/libonnxruntime.so"));
+}

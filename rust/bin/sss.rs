@@ -402,6 +402,17 @@ struct BenchInferArgs {
     /// Print the table as JSON.
     #[arg(long)]
     json: bool,
+    /// Measure one backend (auto: ONNX Runtime if its library is found, else
+    /// native) instead of both.
+    #[arg(long, value_enum)]
+    backend: Option<BackendArg>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BackendArg {
+    Auto,
+    Onnx,
+    Native,
 }
 
 fn bench_infer(args: &BenchInferArgs) -> Result<()> {
@@ -415,12 +426,34 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
             .num_threads(threads)
             .build()
             .map_err(|e| Error::Other(e.to_string()))?;
-        let mut backends: Vec<Box<dyn sss::inference::BssrdfModel>> = vec![Box::new(NativeBackend::load(&args.model)?)];
-        match OrtBackend::load(&args.model, threads) {
-            Ok(ort) => backends.push(Box::new(ort)),
-            Err(e) if threads == 1 => eprintln!("{e}; measuring the native backend only"),
-            Err(_) => {}
-        }
+        let mut backends: Vec<Box<dyn sss::inference::BssrdfModel>> = match args.backend {
+            Some(choice) => {
+                let choice = match choice {
+                    BackendArg::Auto => sss::inference::BackendChoice::Auto,
+                    BackendArg::Onnx => sss::inference::BackendChoice::Onnx,
+                    BackendArg::Native => sss::inference::BackendChoice::Native,
+                };
+                // Say the fallback once, not once per thread count.
+                if threads > 1 && choice == sss::inference::BackendChoice::Auto {
+                    match sss::inference::onnx_runtime::find_library() {
+                        Ok(_) => vec![Box::new(OrtBackend::load(&args.model, threads)?)],
+                        Err(_) => vec![Box::new(NativeBackend::load(&args.model)?)],
+                    }
+                } else {
+                    vec![sss::inference::load(&args.model, choice, threads)?]
+                }
+            }
+            None => {
+                let mut both: Vec<Box<dyn sss::inference::BssrdfModel>> =
+                    vec![Box::new(NativeBackend::load(&args.model)?)];
+                match OrtBackend::load(&args.model, threads) {
+                    Ok(ort) => both.push(Box::new(ort)),
+                    Err(e) if threads == 1 => eprintln!("{e}; measuring the native backend only"),
+                    Err(_) => {}
+                }
+                both
+            }
+        };
         for backend in &mut backends {
             let macs = backend.macs();
             for mode in [Mode::Full, Mode::Shared] {
