@@ -339,16 +339,15 @@ fn run_chunk(
     let mut stats = TraceStats::default();
     let mesh_boundary = MeshBoundary::new(&prepared.mesh, &prepared.bvh);
     for _ in 0..n {
-        stats.paths += 1;
         let entry = match fixed {
             Some(entry) => entry,
             None => prepared.entry(config, rng)?,
         };
         let Some(entry) = entry else {
             stats.rejected_entries += 1;
-            stats.paths -= 1;
             continue;
         };
+        stats.paths += 1;
         let outcome = match entry.poly {
             Some(poly) => {
                 let medium = walk_medium(config, entry.scale)?;

@@ -420,29 +420,23 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
     use sss::inference::{NativeBackend, OrtBackend};
     let budget = std::time::Duration::from_secs_f64(args.seconds);
     let (peak, isa) = peak_flops_per_core();
+    // Resolved once, so the fallback is said once and not per thread count.
+    let choice = args.backend.map(|b| {
+        match b {
+            BackendArg::Auto => sss::inference::BackendChoice::Auto,
+            BackendArg::Onnx => sss::inference::BackendChoice::Onnx,
+            BackendArg::Native => sss::inference::BackendChoice::Native,
+        }
+        .resolve()
+    });
     let mut rows = Vec::new();
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .map_err(|e| Error::Other(e.to_string()))?;
-        let mut backends: Vec<Box<dyn sss::inference::BssrdfModel>> = match args.backend {
-            Some(choice) => {
-                let choice = match choice {
-                    BackendArg::Auto => sss::inference::BackendChoice::Auto,
-                    BackendArg::Onnx => sss::inference::BackendChoice::Onnx,
-                    BackendArg::Native => sss::inference::BackendChoice::Native,
-                };
-                // Say the fallback once, not once per thread count.
-                if threads > 1 && choice == sss::inference::BackendChoice::Auto {
-                    match sss::inference::onnx_runtime::find_library() {
-                        Ok(_) => vec![Box::new(OrtBackend::load(&args.model, threads)?)],
-                        Err(_) => vec![Box::new(NativeBackend::load(&args.model)?)],
-                    }
-                } else {
-                    vec![sss::inference::load(&args.model, choice, threads)?]
-                }
-            }
+        let mut backends: Vec<Box<dyn sss::inference::BssrdfModel>> = match choice {
+            Some(choice) => vec![sss::inference::load(&args.model, choice, threads)?],
             None => {
                 let mut both: Vec<Box<dyn sss::inference::BssrdfModel>> =
                     vec![Box::new(NativeBackend::load(&args.model)?)];

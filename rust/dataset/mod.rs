@@ -238,7 +238,7 @@ fn generate_instance(params: &GenParams, instance: usize) -> Result<Rows> {
     };
     let mesh = &shape.mesh;
     let sampler = SurfaceSampler::new(mesh);
-    let radius = shapes::bounding_radius(mesh);
+    let radius = f64::from(shapes::bounding_sphere(mesh).1);
     // One octave of sigma_n per instance, so that one point cloud (sampled for
     // the octave's smallest kernel) serves all its configs.
     let (lo, hi) = (params.ratio_range.0.ln(), params.ratio_range.1.ln());

@@ -75,14 +75,8 @@ pub fn procedural(family: usize, rng: &mut Pcg64Mcg) -> Shape {
 /// A random rotation times a random anisotropic stretch (each axis in [0.5, 2]),
 /// applied after scaling `mesh` to a unit bounding sphere.
 pub fn random_transform(mesh: &TriangleMesh, rng: &mut Pcg64Mcg) -> Affine3A {
-    let (lo, hi) = mesh.bounds();
-    let centre = (lo + hi) * 0.5;
-    let radius = mesh
-        .positions
-        .iter()
-        .map(|p| (*p - centre).length())
-        .fold(0.0f32, f32::max)
-        .max(f32::MIN_POSITIVE);
+    let (centre, radius) = bounding_sphere(mesh);
+    let radius = radius.max(f32::MIN_POSITIVE);
     let normalise = Affine3A::from_scale(Vec3::splat(1.0 / radius)) * Affine3A::from_translation(-centre);
     let q = Quat::from_xyzw(
         rng.random_range(-1.0..1.0),
@@ -125,14 +119,14 @@ pub fn mesh_instance(mesh: &TriangleMesh, rng: &mut Pcg64Mcg) -> Instance {
     }
 }
 
-/// Radius of the bounding sphere about the bounds' centre.
-pub fn bounding_radius(mesh: &TriangleMesh) -> f64 {
+/// The bounding sphere about the bounds' centre: (centre, radius).
+pub fn bounding_sphere(mesh: &TriangleMesh) -> (Vec3, f32) {
     let (lo, hi) = mesh.bounds();
     let centre = (lo + hi) * 0.5;
-    f64::from(
-        mesh.positions
-            .iter()
-            .map(|p| (*p - centre).length())
-            .fold(0.0f32, f32::max),
-    )
+    let radius = mesh
+        .positions
+        .iter()
+        .map(|p| (*p - centre).length())
+        .fold(0.0f32, f32::max);
+    (centre, radius)
 }

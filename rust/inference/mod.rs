@@ -203,17 +203,27 @@ pub enum BackendChoice {
     Native,
 }
 
+impl BackendChoice {
+    /// Auto becomes Onnx when the library is found, else Native, saying so in
+    /// one line; the others stay as they are.
+    pub fn resolve(self) -> BackendChoice {
+        match self {
+            BackendChoice::Auto => match onnx_runtime::find_library() {
+                Ok(_) => BackendChoice::Onnx,
+                Err(e) => {
+                    eprintln!("{e}; using the native backend");
+                    BackendChoice::Native
+                }
+            },
+            other => other,
+        }
+    }
+}
+
 /// Loads the model in `dir` with the chosen backend.
 pub fn load(dir: &Path, choice: BackendChoice, threads: usize) -> Result<Box<dyn BssrdfModel>> {
-    match choice {
-        BackendChoice::Native => Ok(Box::new(NativeBackend::load(dir)?)),
+    match choice.resolve() {
         BackendChoice::Onnx => Ok(Box::new(OrtBackend::load(dir, threads)?)),
-        BackendChoice::Auto => match onnx_runtime::find_library() {
-            Ok(_) => Ok(Box::new(OrtBackend::load(dir, threads)?)),
-            Err(e) => {
-                eprintln!("{e}; using the native backend");
-                Ok(Box::new(NativeBackend::load(dir)?))
-            }
-        },
+        _ => Ok(Box::new(NativeBackend::load(dir)?)),
     }
 }
