@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod inference;
 pub mod io;
 pub mod medium;
+pub mod render;
 pub mod trace;
 pub mod volpath;
 
