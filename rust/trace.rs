@@ -381,6 +381,7 @@ fn tally(stats: &mut TraceStats, outcome: PathOutcome, entry: &Entry, slab: Opti
             position,
             direction,
             bounces,
+            ..
         } => {
             stats.bounces += u64::from(bounces);
             let position = entry.origin + entry.scale * (entry.rotation * position);
@@ -405,7 +406,7 @@ fn tally(stats: &mut TraceStats, outcome: PathOutcome, entry: &Entry, slab: Opti
             stats.bounces += u64::from(bounces);
             stats.absorbed += 1;
         }
-        PathOutcome::Unscattered => stats.unscattered += 1,
+        PathOutcome::Unscattered { .. } => stats.unscattered += 1,
         PathOutcome::Capped => {
             stats.bounces += u64::from(crate::volpath::MAX_BOUNCES);
             stats.capped += 1;

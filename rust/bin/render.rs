@@ -1,1 +1,144 @@
-fn main() {}
+//! `render`: the project's main job. Renders a glTF scene (by default
+//! `scenes/default.gltf` with the shipped model) to linear EXR and sRGB PNG.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+use sss::inference::BackendChoice;
+use sss::render::gltf_scene::{self, LoadOptions};
+use sss::render::{Method, RenderOptions, Renderer};
+use sss::{Error, Result};
+
+#[derive(Parser)]
+#[command(name = "render", version, about = "Render a glTF scene with learned or reference subsurface scattering")]
+struct Cli {
+    /// Scene file (.gltf or .glb).
+    #[arg(default_value = "scenes/default.gltf")]
+    scene: PathBuf,
+    /// Samples per pixel (default 64 unless a time budget is given).
+    #[arg(long)]
+    spp: Option<u32>,
+    /// Render for this many seconds (whole samples per pixel, at least one).
+    #[arg(long, value_name = "SECONDS")]
+    time_budget: Option<f64>,
+    /// Image size; the height defaults to the camera's aspect ratio.
+    #[arg(long, num_args = 1..=2, value_names = ["W", "H"], default_values_t = [400])]
+    res: Vec<u32>,
+    /// Subsurface method for every SSS material.
+    #[arg(long, value_enum, default_value_t = SssArg::Learned)]
+    sss: SssArg,
+    /// Inference backend of the learned model.
+    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
+    backend: BackendArg,
+    /// Model folder (ONNX graphs + model.json).
+    #[arg(long, default_value = "models")]
+    model: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Longest path, in scattering events.
+    #[arg(long, default_value_t = 64)]
+    max_depth: u32,
+    /// Output image: PATH.exr and PATH.png (default out/<scene>.exr).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Accept open meshes with a subsurface material (with a warning).
+    #[arg(long)]
+    allow_open: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SssArg {
+    Learned,
+    Volpath,
+    VolpathDiffuse,
+    VolpathPoly,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    Auto,
+    Onnx,
+    Native,
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .map_err(|e| Error::Other(format!("thread pool: {e}")))?;
+    let scene = gltf_scene::load(
+        &cli.scene,
+        &LoadOptions {
+            allow_open_sss: cli.allow_open,
+        },
+    )?;
+    let width = cli.res[0];
+    let height = match cli.res.get(1) {
+        Some(&h) => h,
+        None => (width as f32 / scene.camera.aspect_ratio.unwrap_or(4.0 / 3.0)).round() as u32,
+    };
+    if width == 0 || height == 0 || width.checked_mul(height).is_none_or(|p| p > 1 << 26) {
+        return Err(Error::Other(format!("--res {width} {height}: expected 1..8192 pixels a side")));
+    }
+    let time_budget = match cli.time_budget {
+        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
+        Some(s) => return Err(Error::Other(format!("--time-budget {s}: expected a positive number of seconds"))),
+        None => None,
+    };
+    let method = match cli.sss {
+        SssArg::Learned => Method::Learned,
+        SssArg::Volpath => Method::Volpath,
+        SssArg::VolpathDiffuse => Method::VolpathDiffuse,
+        SssArg::VolpathPoly => Method::VolpathPoly,
+    };
+    let options = RenderOptions {
+        width,
+        height,
+        spp: cli.spp.or(if time_budget.is_some() { None } else { Some(64) }),
+        time_budget,
+        max_depth: cli.max_depth,
+        seed: cli.seed,
+        method,
+        model: cli.model,
+        backend: match cli.backend {
+            BackendArg::Auto => BackendChoice::Auto,
+            BackendArg::Onnx => BackendChoice::Onnx,
+            BackendArg::Native => BackendChoice::Native,
+        },
+        threads,
+        progress: true,
+    };
+    let mut renderer = Renderer::new(&scene, options)?;
+    let (film, stats) = renderer.render()?;
+    let out = cli.out.unwrap_or_else(|| {
+        let stem = cli.scene.file_stem().unwrap_or_default();
+        Path::new("out").join(stem).with_extension("exr")
+    });
+    let exr = out.with_extension("exr");
+    let png = out.with_extension("png");
+    film.write_exr(&exr)?;
+    film.write_png(&png)?;
+    println!(
+        "{} {width}x{height} --sss {method} -> {} (+ .png)\n{}",
+        cli.scene.display(),
+        exr.display(),
+        stats.summary()
+    );
+    Ok(())
+}

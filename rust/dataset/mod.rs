@@ -302,7 +302,7 @@ fn generate_instance(params: &GenParams, instance: usize) -> Result<Rows> {
                     }
                 }
                 PathOutcome::Absorbed { .. } => absorbed += usize::from(counted),
-                PathOutcome::Unscattered => unscattered += usize::from(counted),
+                PathOutcome::Unscattered { .. } => unscattered += usize::from(counted),
                 PathOutcome::Capped | PathOutcome::Leaked => capped += usize::from(counted),
             }
         }

@@ -47,16 +47,23 @@ impl WalkMedium {
 /// How one path ended.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum PathOutcome {
-    /// Refracted out at `position` with outgoing direction `direction`.
+    /// Refracted out at `position` (outward unit normal `normal`) with
+    /// outgoing direction `direction`.
     Exit {
         position: DVec3,
+        normal: DVec3,
         direction: DVec3,
         bounces: u32,
     },
     /// Killed by Russian roulette (absorption) at a scattering vertex.
     Absorbed { bounces: u32 },
-    /// Left the medium without scattering: dropped.
-    Unscattered,
+    /// Left the medium without scattering: the training set drops these, a
+    /// renderer continues them as specular transmission through the object.
+    Unscattered {
+        position: DVec3,
+        normal: DVec3,
+        direction: DVec3,
+    },
     /// Hit [`MAX_BOUNCES`].
     Capped,
     /// Found itself outside the medium (broken geometry or lost precision).
@@ -102,13 +109,18 @@ pub fn trace_path<B: Boundary, R: Rng>(
                     p = hit.inside;
                     continue;
                 }
-                if bounces == 0 {
-                    return PathOutcome::Unscattered;
-                }
                 // Fresnel < 1 here, so the refraction exists.
                 let out = refract(d, -hit.normal, medium.eta).unwrap_or(d);
+                if bounces == 0 {
+                    return PathOutcome::Unscattered {
+                        position: hit.point,
+                        normal: hit.normal,
+                        direction: out,
+                    };
+                }
                 return PathOutcome::Exit {
                     position: hit.point,
+                    normal: hit.normal,
                     direction: out,
                     bounces,
                 };

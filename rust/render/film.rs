@@ -1,0 +1,127 @@
+//! The image being rendered: per-pixel sums of radiance samples, written as
+//! linear EXR and as an sRGB PNG for viewing.
+
+use std::path::Path;
+
+use glam::Vec3;
+
+use crate::error::{Error, Result};
+use crate::io::write_atomically;
+
+/// Sums of radiance samples per pixel, row-major from the top-left.
+#[derive(Clone, Debug)]
+pub struct Film {
+    pub width: u32,
+    pub height: u32,
+    sum: Vec<Vec3>,
+    /// Samples per pixel added so far (every pixel gets the same count).
+    pub spp: u32,
+}
+
+impl Film {
+    pub fn new(width: u32, height: u32) -> Self {
+        Film {
+            width,
+            height,
+            sum: vec![Vec3::ZERO; (width * height) as usize],
+            spp: 0,
+        }
+    }
+
+    pub fn add(&mut self, pixel: u32, radiance: Vec3) {
+        self.sum[pixel as usize] += radiance;
+    }
+
+    /// The estimate per pixel: the sample mean.
+    pub fn pixels(&self) -> Vec<Vec3> {
+        let scale = 1.0 / self.spp.max(1) as f32;
+        self.sum.iter().map(|&s| s * scale).collect()
+    }
+
+    /// Writes linear RGB as a 32-bit float EXR, atomically.
+    pub fn write_exr(&self, path: &Path) -> Result<()> {
+        write_exr(path, self.width, self.height, &self.pixels())
+    }
+
+    /// Writes an 8-bit sRGB PNG (clamped, no tone mapping), atomically.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        let bytes: Vec<u8> = self
+            .pixels()
+            .iter()
+            .flat_map(|p| p.to_array().map(|c| (srgb_encode(c) * 255.0 + 0.5) as u8))
+            .collect();
+        write_atomically(path, |tmp| {
+            image::save_buffer_with_format(
+                tmp,
+                &bytes,
+                self.width,
+                self.height,
+                image::ColorType::Rgb8,
+                image::ImageFormat::Png,
+            )
+            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+        })
+    }
+}
+
+/// Writes `pixels` (row-major linear RGB) as a float EXR, atomically.
+pub fn write_exr(path: &Path, width: u32, height: u32, pixels: &[Vec3]) -> Result<()> {
+    write_atomically(path, |tmp| {
+        exr::prelude::write_rgb_file(tmp, width as usize, height as usize, |x, y| {
+            let p = pixels[y * width as usize + x];
+            (p.x, p.y, p.z)
+        })
+        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+    })
+}
+
+/// Reads a linear RGB EXR (its first RGBA layer) as row-major pixels.
+pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<Vec3>)> {
+    use exr::prelude::*;
+    let image = read_first_rgba_layer_from_file(
+        path,
+        |resolution, _| (resolution.width(), vec![Vec3::ZERO; resolution.width() * resolution.height()]),
+        |(width, pixels): &mut (usize, Vec<Vec3>), position, (r, g, b, _): (f32, f32, f32, f32)| {
+            pixels[position.y() * *width + position.x()] = Vec3::new(r, g, b);
+        },
+    )
+    .map_err(|e| crate::Error::Other(format!("{}: {e}", path.display())))?;
+    let size = image.layer_data.size;
+    let (_, pixels) = image.layer_data.channel_data.pixels;
+    Ok((size.width() as u32, size.height() as u32, pixels))
+}
+
+/// The sRGB transfer function on [0, 1] (values outside are clamped).
+pub fn srgb_encode(linear: f32) -> f32 {
+    let c = if linear.is_finite() { linear.clamp(0.0, 1.0) } else { 0.0 };
+    if c <= 0.003_130_8 {
+        12.92 * c
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exr_round_trip_and_png() {
+        let dir = std::env::temp_dir().join(format!("sss-film-{}", std::process::id()));
+        let mut film = Film::new(3, 2);
+        film.add(0, Vec3::new(0.5, 1.0, 2.0));
+        film.add(5, Vec3::new(4.0, 0.0, 0.25));
+        film.add(5, Vec3::new(0.0, 0.0, 0.25));
+        film.spp = 2;
+        film.write_exr(&dir.join("a.exr")).unwrap();
+        film.write_png(&dir.join("a.png")).unwrap();
+        let (w, h, pixels) = read_exr(&dir.join("a.exr")).unwrap();
+        assert_eq!((w, h), (3, 2));
+        assert_eq!(pixels, film.pixels());
+        assert_eq!(pixels[5], Vec3::new(2.0, 0.0, 0.25));
+        let png = image::open(dir.join("a.png")).unwrap().to_rgb8();
+        assert_eq!(png.get_pixel(0, 0).0, [137, 188, 255]);
+        assert_eq!(png.get_pixel(1, 0).0, [0, 0, 0]);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}

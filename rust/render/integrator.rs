@@ -1,0 +1,497 @@
+//! The wavefront path tracer: unidirectional path tracing with next-event
+//! estimation and multiple importance sampling (power heuristic), advanced
+//! bounce by bounce over large batches of paths.
+//!
+//! Each bounce, every path is intersected and shaded in parallel; the paths
+//! that enter a subsurface object become queries of one batch, resolved at once
+//! by the chosen [`Method`] (the model runs once per batch), and continue from
+//! their exit points. Colour: a chromatic medium splits a path into one path
+//! per RGB channel at its first subsurface interaction and picks one channel at
+//! random at later ones (section 4, "Rendering").
+//!
+//! Every path draws from its own random stream keyed by (seed, pixel, sample),
+//! and batches are formed in path order, so an image depends on the seed and
+//! the sample count only, never on the thread count.
+
+use std::time::{Duration, Instant};
+
+use glam::{Vec2, Vec3};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+
+use super::accel::SceneGeometry;
+use super::bsdf::Lobe;
+use super::camera::RasterCamera;
+use super::film::Film;
+use super::light::Lights;
+use super::sampling::power_heuristic;
+use super::scene::{Scene, Surface};
+use super::sss::{Exit, Method, Query, SssStats, Subsurface};
+use crate::error::Result;
+use crate::inference::{self, BackendChoice, BssrdfModel};
+use crate::volpath::fresnel::{fresnel_dielectric, reflect, refract};
+
+/// Paths traced together: bounds the memory of a wavefront (about 200 bytes
+/// per path plus the model's buffers) while keeping batches large.
+const WAVEFRONT: usize = 1 << 16;
+
+/// Bounces after which Russian roulette may end a path.
+const ROULETTE_DEPTH: u32 = 4;
+
+/// How to render.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    pub width: u32,
+    pub height: u32,
+    /// Samples per pixel; with a time budget, the most that will be taken.
+    pub spp: Option<u32>,
+    /// Keep adding one sample per pixel until this much time has passed.
+    pub time_budget: Option<Duration>,
+    pub max_depth: u32,
+    pub seed: u64,
+    pub method: Method,
+    /// Folder of the model (`learned` only).
+    pub model: std::path::PathBuf,
+    pub backend: BackendChoice,
+    /// Threads of the ONNX Runtime backend (rayon's pool is the caller's).
+    pub threads: usize,
+    pub progress: bool,
+}
+
+/// What a render cost and what happened in it.
+#[derive(Clone, Debug, Default)]
+pub struct RenderStats {
+    /// Descriptor precompute and model load.
+    pub setup: Duration,
+    /// Tracing, after setup.
+    pub wall: Duration,
+    pub spp: u32,
+    pub pixel_samples: u64,
+    pub sss: SssStats,
+    /// Backend that ran the model, when one was loaded.
+    pub backend: Option<&'static str>,
+}
+
+impl RenderStats {
+    /// The one-line summary printed after a render.
+    pub fn summary(&self) -> String {
+        let wall = self.wall.as_secs_f64().max(1e-9);
+        let share = |d: Duration| 100.0 * d.as_secs_f64() / wall;
+        format!(
+            "{} spp in {:.2} s (+{:.2} s setup): {:.0} samples/s; inference {:.1}%, projection {:.1}%, \
+             walks {:.1}%; {} BSSRDF queries, {} projection misses{}",
+            self.spp,
+            wall,
+            self.setup.as_secs_f64(),
+            self.pixel_samples as f64 / wall,
+            share(self.sss.inference),
+            share(self.sss.projection),
+            share(self.sss.walks),
+            self.sss.queries,
+            self.sss.projection_misses,
+            self.backend.map(|b| format!(" ({b} backend)")).unwrap_or_default(),
+        )
+    }
+}
+
+/// One light path under construction.
+#[derive(Clone)]
+struct Path {
+    pixel: u32,
+    origin: Vec3,
+    direction: Vec3,
+    throughput: Vec3,
+    radiance: Vec3,
+    rng: Pcg64Mcg,
+    depth: u32,
+    /// The RGB channel the path carries after a chromatic split (None: all).
+    channel: Option<usize>,
+    /// Whether the path has met a subsurface object (later ones pick a channel).
+    met_subsurface: bool,
+    /// The previous vertex and the solid-angle density the current direction
+    /// was sampled with, for MIS at emitters; None after a delta scattering.
+    previous: Option<(Vec3, f32)>,
+}
+
+/// An entry into a subsurface object, before the channel is chosen.
+struct Entry {
+    object: usize,
+    face: u32,
+    barycentric: [f32; 2],
+    point: Vec3,
+    normal: Vec3,
+    direction: Vec3,
+}
+
+enum Step {
+    Continue,
+    Done,
+    Subsurface(Entry),
+}
+
+/// The parts of a renderer that threads share.
+struct Tracer<'a> {
+    scene: &'a Scene,
+    geometry: SceneGeometry,
+    lights: Lights,
+    subsurface: Subsurface,
+    camera: RasterCamera,
+    max_depth: u32,
+    seed: u64,
+}
+
+/// A scene prepared for rendering with one method.
+pub struct Renderer<'a> {
+    tracer: Tracer<'a>,
+    /// Loaded only when the method is `learned` and the scene has an SSS object.
+    model: Option<Box<dyn BssrdfModel>>,
+    options: RenderOptions,
+    setup: Duration,
+}
+
+impl<'a> Renderer<'a> {
+    /// Builds the acceleration structure and the lights; for subsurface objects
+    /// only, the media and (for descriptor methods) the precompute; and the
+    /// model only when something will query it.
+    pub fn new(scene: &'a Scene, options: RenderOptions) -> Result<Self> {
+        let start = Instant::now();
+        let geometry = SceneGeometry::new(scene);
+        let lights = Lights::new(scene, &geometry);
+        let subsurface = Subsurface::new(scene, options.method, options.seed)?;
+        let model = if options.method == Method::Learned && !subsurface.is_empty() {
+            Some(inference::load(&options.model, options.backend, options.threads)?)
+        } else {
+            None
+        };
+        let camera = RasterCamera::new(scene.camera, options.width, options.height);
+        Ok(Renderer {
+            tracer: Tracer {
+                scene,
+                geometry,
+                lights,
+                subsurface,
+                camera,
+                max_depth: options.max_depth,
+                seed: options.seed,
+            },
+            model,
+            options,
+            setup: start.elapsed(),
+        })
+    }
+
+    /// Renders until the sample count or the time budget is reached.
+    pub fn render(&mut self) -> Result<(Film, RenderStats)> {
+        let options = self.options.clone();
+        let mut film = Film::new(options.width, options.height);
+        let mut stats = RenderStats {
+            setup: self.setup,
+            backend: self.model.as_ref().map(|m| m.name()),
+            ..RenderStats::default()
+        };
+        let bar = if options.progress {
+            ProgressBar::new(u64::from(options.spp.unwrap_or(0)))
+        } else {
+            ProgressBar::hidden()
+        };
+        bar.set_style(
+            ProgressStyle::with_template("render {bar:40} {pos}/{len} spp {per_sec} eta {eta}").expect("template"),
+        );
+        let start = Instant::now();
+        let limit = options.spp.unwrap_or(u32::MAX);
+        while film.spp < limit {
+            if let Some(budget) = options.time_budget {
+                if film.spp > 0 && start.elapsed() >= budget {
+                    break;
+                }
+            }
+            self.pass(film.spp, &mut film, &mut stats.sss)?;
+            film.spp += 1;
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        stats.wall = start.elapsed();
+        stats.spp = film.spp;
+        stats.pixel_samples = u64::from(film.spp) * u64::from(options.width) * u64::from(options.height);
+        Ok((film, stats))
+    }
+
+    /// One sample per pixel, wavefront by wavefront.
+    fn pass(&mut self, sample: u32, film: &mut Film, stats: &mut SssStats) -> Result<()> {
+        let tracer = &self.tracer;
+        let pixels = (self.options.width * self.options.height) as usize;
+        for first in (0..pixels).step_by(WAVEFRONT) {
+            let last = (first + WAVEFRONT).min(pixels);
+            let mut paths: Vec<Path> = (first..last)
+                .into_par_iter()
+                .map(|pixel| tracer.camera_path(pixel as u32, sample))
+                .collect();
+            while !paths.is_empty() {
+                let steps: Vec<Step> = paths.par_iter_mut().map(|p| tracer.surface_step(p)).collect();
+                let mut next = Vec::with_capacity(paths.len());
+                let mut entering = Vec::new();
+                let mut queries = Vec::new();
+                for (path, step) in paths.into_iter().zip(steps) {
+                    match step {
+                        Step::Continue => next.push(path),
+                        Step::Done => film.add(path.pixel, path.radiance),
+                        Step::Subsurface(entry) => tracer.split(path, &entry, &mut entering, &mut queries),
+                    }
+                }
+                if !queries.is_empty() {
+                    let exits = tracer
+                        .subsurface
+                        .resolve(&mut queries, self.model.as_deref_mut(), stats)?;
+                    let alive: Vec<bool> = entering
+                        .par_iter_mut()
+                        .zip(queries.par_iter_mut())
+                        .zip(exits.par_iter())
+                        .map(|((path, query), exit)| {
+                            std::mem::swap(&mut path.rng, &mut query.rng);
+                            tracer.exit_step(path, query.object, exit)
+                        })
+                        .collect();
+                    for (path, alive) in entering.into_iter().zip(alive) {
+                        if alive {
+                            next.push(path);
+                        } else {
+                            film.add(path.pixel, path.radiance);
+                        }
+                    }
+                }
+                paths = next;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// SplitMix64's finaliser over (seed, pixel, sample): one stream per path.
+fn path_rng(seed: u64, pixel: u32, sample: u32) -> Pcg64Mcg {
+    let mut z = seed ^ u64::from(pixel).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ u64::from(sample).wrapping_mul(0xd1b5_4a32_d192_ed03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    Pcg64Mcg::seed_from_u64(z ^ (z >> 31))
+}
+
+fn uniform2(rng: &mut Pcg64Mcg) -> Vec2 {
+    Vec2::new(rng.random(), rng.random())
+}
+
+impl Tracer<'_> {
+    fn camera_path(&self, pixel: u32, sample: u32) -> Path {
+        let mut rng = path_rng(self.seed, pixel, sample);
+        let width = self.camera.width();
+        let (origin, direction) = self.camera.ray([pixel % width, pixel / width], uniform2(&mut rng));
+        Path {
+            pixel,
+            origin,
+            direction,
+            throughput: Vec3::ONE,
+            radiance: Vec3::ZERO,
+            rng,
+            depth: 0,
+            channel: None,
+            met_subsurface: false,
+            previous: None,
+        }
+    }
+
+    /// Intersects the path's ray, adds what it sees of the emitters, and
+    /// scatters it at the surface it hits (or hands it to the subsurface stage).
+    fn surface_step(&self, p: &mut Path) -> Step {
+        let Some(hit) = self.geometry.intersect(p.origin, p.direction, f32::INFINITY) else {
+            let emitted = self.lights.environment_radiance(p.direction);
+            if emitted != Vec3::ZERO {
+                let weight = p
+                    .previous
+                    .map_or(1.0, |(_, pdf)| power_heuristic(pdf, self.lights.environment_pdf(p.direction)));
+                p.radiance += p.throughput * emitted * weight;
+            }
+            return Step::Done;
+        };
+        let material = &self.scene.materials[self.scene.objects[hit.object].material];
+        let front = p.direction.dot(hit.normal) < 0.0;
+        if front && material.emission != Vec3::ZERO {
+            let weight = p.previous.map_or(1.0, |(from, pdf)| {
+                let face = (self.geometry.face_offset(hit.object) + hit.face) as usize;
+                power_heuristic(pdf, self.lights.triangle_pdf(face, from, hit.point, hit.normal))
+            });
+            p.radiance += p.throughput * material.emission * weight;
+        }
+        if p.depth >= self.max_depth {
+            return Step::Done;
+        }
+        p.depth += 1;
+        if p.depth > ROULETTE_DEPTH {
+            let survive = p.throughput.max_element().min(0.95);
+            if survive.is_nan() || survive <= 0.0 || p.rng.random::<f32>() >= survive {
+                return Step::Done;
+            }
+            p.throughput /= survive;
+        }
+        let geometric = if front { hit.normal } else { -hit.normal };
+        match &material.surface {
+            Surface::Diffuse { albedo } => {
+                let shading = if hit.shading_normal.dot(geometric) >= 0.0 {
+                    hit.shading_normal
+                } else {
+                    -hit.shading_normal
+                };
+                if self.scatter(p, hit.point, geometric, shading, Lobe::Diffuse { albedo: *albedo }) {
+                    Step::Continue
+                } else {
+                    Step::Done
+                }
+            }
+            Surface::Dielectric { eta } => {
+                let eta = f64::from(if front { 1.0 / eta } else { *eta });
+                let (d, n) = (p.direction.as_dvec3(), geometric.as_dvec3());
+                let reflectance = fresnel_dielectric(-d.dot(n), eta);
+                let out = match refract(d, n, eta) {
+                    Some(t) if p.rng.random::<f64>() >= reflectance => t,
+                    _ => reflect(d, n),
+                };
+                self.continue_specular(p, hit.point, hit.normal, out.as_vec3());
+                Step::Continue
+            }
+            Surface::Subsurface(medium) => {
+                // Rays reach an SSS surface from outside only; a back-face hit
+                // means broken geometry or a camera inside the object.
+                if !front {
+                    return Step::Done;
+                }
+                let (d, n) = (p.direction.as_dvec3(), hit.normal.as_dvec3());
+                let eta = 1.0 / medium.eta;
+                let reflected = p.rng.random::<f64>() < fresnel_dielectric(-d.dot(n), eta);
+                match refract(d, n, eta) {
+                    Some(t) if !reflected => Step::Subsurface(Entry {
+                        object: hit.object,
+                        face: hit.face,
+                        barycentric: hit.barycentric,
+                        point: hit.point,
+                        normal: hit.normal,
+                        direction: t.as_vec3(),
+                    }),
+                    _ => {
+                        self.continue_specular(p, hit.point, hit.normal, reflect(d, n).as_vec3());
+                        Step::Continue
+                    }
+                }
+            }
+        }
+    }
+
+    fn continue_specular(&self, p: &mut Path, point: Vec3, normal: Vec3, direction: Vec3) {
+        p.origin = self.geometry.offset(point, normal, direction);
+        p.direction = direction.normalize();
+        p.previous = None;
+    }
+
+    /// Next-event estimation with MIS at a vertex with a non-delta lobe about
+    /// `shading` (on the side of `geometric`), then samples the lobe for the
+    /// next direction. False when the path ends.
+    fn scatter(&self, p: &mut Path, point: Vec3, geometric: Vec3, shading: Vec3, lobe: Lobe) -> bool {
+        let u_select = p.rng.random::<f32>();
+        let u_light = uniform2(&mut p.rng);
+        let origin = point + geometric * self.geometry.epsilon;
+        if let Some(light) = self.lights.sample(point, u_select, u_light) {
+            let f = lobe.eval_cos(shading, light.wi);
+            if light.wi.dot(geometric) > 0.0 && f != Vec3::ZERO {
+                let blocked = match light.point {
+                    Some(q) => self.geometry.occluded(origin, q - light.wi * self.geometry.epsilon),
+                    None => self.geometry.occluded_ray(origin, light.wi),
+                };
+                if !blocked {
+                    let weight = if light.delta {
+                        1.0
+                    } else {
+                        power_heuristic(light.pdf, lobe.pdf(shading, light.wi))
+                    };
+                    p.radiance += p.throughput * f * light.radiance * (weight / light.pdf);
+                }
+            }
+        }
+        let Some(s) = lobe.sample(shading, uniform2(&mut p.rng)) else {
+            return false;
+        };
+        if s.wi.dot(geometric) <= 0.0 {
+            return false;
+        }
+        p.throughput *= s.weight;
+        p.origin = origin;
+        p.direction = s.wi;
+        p.previous = Some((point, s.pdf));
+        true
+    }
+
+    /// Turns a path entering a subsurface object into its queries: one per
+    /// channel at a chromatic medium's first interaction, else one.
+    fn split(&self, mut path: Path, entry: &Entry, entering: &mut Vec<Path>, queries: &mut Vec<Query>) {
+        let object = self.subsurface.object(entry.object).expect("SSS entries are SSS objects");
+        let query = |rng: Pcg64Mcg, channel: usize| Query {
+            object: entry.object,
+            face: entry.face,
+            barycentric: entry.barycentric,
+            point: entry.point,
+            normal: entry.normal,
+            direction: entry.direction,
+            channel,
+            rng,
+        };
+        let first = !path.met_subsurface;
+        path.met_subsurface = true;
+        let mut push = |mut path: Path, channel: usize| {
+            let rng = Pcg64Mcg::seed_from_u64(path.rng.random());
+            queries.push(query(rng, channel));
+            entering.push(path);
+        };
+        if object.channels() == 1 {
+            return push(path, 0);
+        }
+        match path.channel {
+            Some(c) => push(path, c),
+            None if first => {
+                for c in 0..3 {
+                    let mut child = path.clone();
+                    child.rng = Pcg64Mcg::seed_from_u64(path.rng.random());
+                    child.channel = Some(c);
+                    child.throughput = path.throughput * Vec3::AXES[c];
+                    if c > 0 {
+                        // The radiance gathered so far stays with one child.
+                        child.radiance = Vec3::ZERO;
+                    }
+                    push(child, c);
+                }
+            }
+            None => {
+                let c = path.rng.random_range(0..3);
+                path.channel = Some(c);
+                path.throughput *= 3.0 * Vec3::AXES[c];
+                push(path, c);
+            }
+        }
+    }
+
+    /// Continues a path from where its subsurface query left the object.
+    fn exit_step(&self, p: &mut Path, object: usize, exit: &Exit) -> bool {
+        match *exit {
+            Exit::Lost => false,
+            Exit::Diffuse { point, normal, weight } => {
+                p.throughput *= weight;
+                let lobe = self.subsurface.object(object).expect("SSS object").lobe;
+                self.scatter(p, point, normal, normal, Lobe::Exit(lobe))
+            }
+            Exit::Directional {
+                point,
+                normal,
+                direction,
+            } => {
+                self.continue_specular(p, point, normal, direction);
+                true
+            }
+        }
+    }
+}

@@ -1,0 +1,350 @@
+//! Emitters and their sampling for next-event estimation: emissive triangles
+//! (area lights), the environment (constant or an importance-sampled
+//! equirectangular map) and KHR_lights_punctual lights.
+//!
+//! One light is chosen per estimate with probability proportional to an
+//! estimate of its power (pbrt-v4's `PowerLightSampler`), so a dim
+//! environment does not steal samples from a bright lamp.
+
+use std::f32::consts::PI;
+
+use glam::{Vec2, Vec3};
+
+use super::accel::SceneGeometry;
+use super::sampling::{
+    direction_to_equirect, equirect_to_direction, uniform_sphere, uniform_triangle, Distribution1D, Distribution2D,
+    UNIFORM_SPHERE_PDF,
+};
+use super::scene::{Environment, PunctualLight, Scene};
+
+/// Luminance of linear sRGB (Rec. 709 weights).
+pub fn luminance(c: Vec3) -> f32 {
+    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
+/// Incident light from one sampled emitter.
+#[derive(Clone, Copy, Debug)]
+pub struct LightSample {
+    /// Unit direction from the shading point to the light.
+    pub wi: Vec3,
+    /// The point on the light (for the shadow ray), or None for lights at infinity.
+    pub point: Option<Vec3>,
+    /// Incident radiance (or, for delta lights, intensity / d^2 or irradiance).
+    pub radiance: Vec3,
+    /// Solid-angle density including the selection probability; for delta
+    /// lights the selection probability alone.
+    pub pdf: f32,
+    pub delta: bool,
+}
+
+enum Light {
+    /// A triangle emitting `radiance` from its front.
+    Triangle { vertices: [Vec3; 3], radiance: Vec3 },
+    Environment,
+    Punctual(PunctualLight),
+}
+
+/// The environment as a light.
+enum EnvironmentLight {
+    Constant(Vec3),
+    Map {
+        width: usize,
+        height: usize,
+        texels: Vec<Vec3>,
+        strength: f32,
+        /// Texel luminance times sin(theta): the map's radiance over the sphere.
+        distribution: Distribution2D,
+    },
+}
+
+impl EnvironmentLight {
+    fn new(environment: &Environment) -> Option<Self> {
+        match environment {
+            Environment::Constant(c) => (c.max_element() > 0.0).then_some(EnvironmentLight::Constant(*c)),
+            Environment::Map {
+                width,
+                height,
+                texels,
+                strength,
+            } => {
+                let weights: Vec<f32> = texels
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &t)| {
+                        let theta = PI * ((i / width) as f32 + 0.5) / *height as f32;
+                        luminance(t) * theta.sin()
+                    })
+                    .collect();
+                let distribution = Distribution2D::new(&weights, *width, *height)?;
+                Some(EnvironmentLight::Map {
+                    width: *width,
+                    height: *height,
+                    texels: texels.clone(),
+                    strength: *strength,
+                    distribution,
+                })
+            }
+        }
+    }
+
+    fn radiance(&self, d: Vec3) -> Vec3 {
+        match self {
+            EnvironmentLight::Constant(c) => *c,
+            EnvironmentLight::Map {
+                width,
+                height,
+                texels,
+                strength,
+                ..
+            } => {
+                let p = direction_to_equirect(d);
+                let x = ((p.x * *width as f32) as usize).min(width - 1);
+                let y = ((p.y * *height as f32) as usize).min(height - 1);
+                texels[y * width + x] * *strength
+            }
+        }
+    }
+
+    /// Solid-angle density of [`Self::sample`] for direction `d`.
+    fn pdf(&self, d: Vec3) -> f32 {
+        match self {
+            EnvironmentLight::Constant(_) => UNIFORM_SPHERE_PDF,
+            EnvironmentLight::Map { distribution, .. } => {
+                let p = direction_to_equirect(d);
+                let sin_theta = (PI * p.y).sin();
+                if sin_theta <= 0.0 {
+                    0.0
+                } else {
+                    distribution.pdf(p) / (2.0 * PI * PI * sin_theta)
+                }
+            }
+        }
+    }
+
+    fn sample(&self, u: Vec2) -> (Vec3, f32) {
+        match self {
+            EnvironmentLight::Constant(_) => (uniform_sphere(u), UNIFORM_SPHERE_PDF),
+            EnvironmentLight::Map { distribution, .. } => {
+                let (p, map_pdf) = distribution.sample(u);
+                let (d, sin_theta) = equirect_to_direction(p);
+                let pdf = if sin_theta <= 0.0 {
+                    0.0
+                } else {
+                    map_pdf / (2.0 * PI * PI * sin_theta)
+                };
+                (d, pdf)
+            }
+        }
+    }
+
+    /// Mean radiance over the sphere (for the power estimate).
+    fn mean_radiance(&self) -> f32 {
+        match self {
+            EnvironmentLight::Constant(c) => luminance(*c),
+            EnvironmentLight::Map {
+                width,
+                height,
+                strength,
+                distribution,
+                ..
+            } => {
+                // The weights are luminance * sin(theta); a texel spans
+                // (2 pi / w)(pi / h) sin(theta) of the sphere's 4 pi.
+                distribution.total() as f32 * strength * PI / (2.0 * (width * height) as f32)
+            }
+        }
+    }
+}
+
+/// Every emitter of a scene and the distribution one is chosen from.
+pub struct Lights {
+    lights: Vec<Light>,
+    environment: Option<EnvironmentLight>,
+    selection: Option<Distribution1D>,
+    /// Light index of each emissive face of the merged mesh.
+    light_of_face: std::collections::HashMap<usize, usize>,
+    environment_index: Option<usize>,
+    /// Radius of the scene's bounding sphere (directional lights and the
+    /// environment deliver power over its cross-section).
+    scene_radius: f32,
+}
+
+impl Lights {
+    pub fn new(scene: &Scene, geometry: &SceneGeometry) -> Self {
+        let (_, scene_radius) = geometry.bounding_sphere();
+        let mut lights = Vec::new();
+        let mut power = Vec::new();
+        let mut light_of_face = std::collections::HashMap::new();
+        for (index, object) in scene.objects.iter().enumerate() {
+            let radiance = scene.materials[object.material].emission;
+            if radiance.max_element() <= 0.0 {
+                continue;
+            }
+            let offset = geometry.face_offset(index) as usize;
+            for face in 0..object.mesh.indices.len() {
+                light_of_face.insert(offset + face, lights.len());
+                power.push(PI * object.mesh.triangle_area(face) as f32 * luminance(radiance));
+                lights.push(Light::Triangle {
+                    vertices: object.mesh.triangle(face),
+                    radiance,
+                });
+            }
+        }
+        let environment = scene.environment.as_ref().and_then(EnvironmentLight::new);
+        let environment_index = environment.as_ref().map(|e| {
+            power.push(PI * scene_radius * scene_radius * 4.0 * PI * e.mean_radiance());
+            lights.push(Light::Environment);
+            lights.len() - 1
+        });
+        for &light in &scene.punctual_lights {
+            power.push(match light {
+                PunctualLight::Point { intensity, .. } => 4.0 * PI * luminance(intensity),
+                PunctualLight::Spot {
+                    intensity,
+                    inner_cone,
+                    outer_cone,
+                    ..
+                } => 2.0 * PI * luminance(intensity) * (1.0 - 0.5 * (inner_cone.cos() + outer_cone.cos())),
+                PunctualLight::Directional { irradiance, .. } => PI * scene_radius * scene_radius * luminance(irradiance),
+            });
+            lights.push(Light::Punctual(light));
+        }
+        Lights {
+            selection: Distribution1D::new(&power),
+            lights,
+            environment,
+            light_of_face,
+            environment_index,
+            scene_radius,
+        }
+    }
+
+    /// Radiance seen along a ray that leaves the scene in direction `d`.
+    pub fn environment_radiance(&self, d: Vec3) -> Vec3 {
+        self.environment.as_ref().map_or(Vec3::ZERO, |e| e.radiance(d))
+    }
+
+    /// The density with which [`Self::sample`] would pick direction `d` toward the environment.
+    pub fn environment_pdf(&self, d: Vec3) -> f32 {
+        match (&self.environment, self.environment_index, &self.selection) {
+            (Some(e), Some(i), Some(s)) => s.pmf(i) * e.pdf(d),
+            _ => 0.0,
+        }
+    }
+
+    /// The density with which [`Self::sample`] from `from` would reach `point`
+    /// on merged-mesh face `face` (with unit normal `normal`).
+    pub fn triangle_pdf(&self, face: usize, from: Vec3, point: Vec3, normal: Vec3) -> f32 {
+        let (Some(&i), Some(s)) = (self.light_of_face.get(&face), &self.selection) else {
+            return 0.0;
+        };
+        let Light::Triangle { vertices, .. } = &self.lights[i] else {
+            return 0.0;
+        };
+        let to = point - from;
+        let distance2 = to.length_squared();
+        let cos = normal.dot(-to.normalize()).abs();
+        let area = 0.5 * (vertices[1] - vertices[0]).cross(vertices[2] - vertices[0]).length();
+        if cos <= 0.0 || area <= 0.0 {
+            return 0.0;
+        }
+        s.pmf(i) * distance2 / (cos * area)
+    }
+
+    /// One light sample for a shading point at `point`; None when the scene has
+    /// no emitter that can be sampled or the sample carries nothing.
+    pub fn sample(&self, point: Vec3, u_select: f32, u: Vec2) -> Option<LightSample> {
+        let selection = self.selection.as_ref()?;
+        let (index, _) = selection.sample(u_select);
+        let select = selection.pmf(index);
+        let sample = match &self.lights[index] {
+            Light::Triangle { vertices, radiance, .. } => {
+                let [b1, b2] = uniform_triangle(u);
+                let [a, b, c] = *vertices;
+                let p = a * (1.0 - b1 - b2) + b * b1 + c * b2;
+                let cross = (b - a).cross(c - a);
+                let area = 0.5 * cross.length();
+                let normal = cross.normalize();
+                let to = p - point;
+                let distance2 = to.length_squared();
+                let wi = to / distance2.sqrt();
+                let cos = -normal.dot(wi);
+                // One-sided emitters: light leaves the front face only.
+                if cos <= 0.0 || distance2 <= 0.0 {
+                    return None;
+                }
+                LightSample {
+                    wi,
+                    point: Some(p),
+                    radiance: *radiance,
+                    pdf: select * distance2 / (cos * area),
+                    delta: false,
+                }
+            }
+            Light::Environment => {
+                let environment = self.environment.as_ref()?;
+                let (wi, pdf) = environment.sample(u);
+                if pdf <= 0.0 {
+                    return None;
+                }
+                LightSample {
+                    wi,
+                    point: None,
+                    radiance: environment.radiance(wi),
+                    pdf: select * pdf,
+                    delta: false,
+                }
+            }
+            Light::Punctual(PunctualLight::Point { position, intensity }) => {
+                let to = *position - point;
+                let distance2 = to.length_squared();
+                LightSample {
+                    wi: to / distance2.sqrt(),
+                    point: Some(*position),
+                    radiance: *intensity / distance2,
+                    pdf: select,
+                    delta: true,
+                }
+            }
+            Light::Punctual(PunctualLight::Spot {
+                position,
+                direction,
+                intensity,
+                inner_cone,
+                outer_cone,
+            }) => {
+                let to = *position - point;
+                let distance2 = to.length_squared();
+                let wi = to / distance2.sqrt();
+                // glTF's smooth step between the cone angles, on cosines.
+                let cos = direction.dot(-wi);
+                let (cos_outer, cos_inner) = (outer_cone.cos(), inner_cone.cos());
+                let falloff = ((cos - cos_outer) / (cos_inner - cos_outer).max(1e-4)).clamp(0.0, 1.0);
+                let falloff = falloff * falloff;
+                LightSample {
+                    wi,
+                    point: Some(*position),
+                    radiance: *intensity * falloff / distance2,
+                    pdf: select,
+                    delta: true,
+                }
+            }
+            Light::Punctual(PunctualLight::Directional { direction, irradiance }) => LightSample {
+                wi: -*direction,
+                point: None,
+                radiance: *irradiance,
+                pdf: select,
+                delta: true,
+            },
+        };
+        (sample.pdf > 0.0 && sample.radiance.max_element() > 0.0 && sample.wi.is_finite()).then_some(sample)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.selection.is_none()
+    }
+
+    pub fn scene_radius(&self) -> f32 {
+        self.scene_radius
+    }
+}

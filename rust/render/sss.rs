@@ -1,0 +1,462 @@
+//! Subsurface scattering at render time: from an entry point to an exit
+//! point, by one of four methods that share everything else.
+//!
+//! - `learned`: features -> model (feature and absorption nets once per
+//!   query, decoder once per sample) -> exit x' in the scaled incident frame ->
+//!   projection onto the mesh along +/-grad P (section 4, "Projection").
+//! - `volpath`: the reference random walk inside the mesh (the medium core of
+//!   `sss trace`); the path leaves along the walk's own refracted direction.
+//! - `volpath-diffuse` (PT [diffuse]): the same walk, with the exit direction
+//!   replaced by the Fresnel-weighted diffuse lobe S_d.
+//! - `volpath-poly` (PT [poly]): the walk inside the local polynomial, the
+//!   model's own training target, then the same projection as `learned`.
+//!
+//! Every query is resolved in one batch per bounce of the wavefront, so the
+//! model runs on large batches and the walks spread over all threads.
+
+use std::fmt;
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+
+use glam::{DMat3, DVec3, Vec3};
+use rand::Rng;
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+
+use super::bsdf::ExitLobe;
+use super::sampling::standard_normals;
+use super::scene::{Scene, Surface};
+use crate::dataset::FEATURES;
+use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, VertexDescriptors, N_COEFFS};
+use crate::error::{Error, Result};
+use crate::geometry::{Bvh, TriangleMesh};
+use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
+use crate::medium::Medium;
+use crate::volpath::walk::WalkMedium;
+use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
+
+/// How subsurface transport is computed for every SSS material of a render.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    Learned,
+    Volpath,
+    VolpathDiffuse,
+    VolpathPoly,
+}
+
+impl Method {
+    pub const ALL: [Method; 4] = [
+        Method::Learned,
+        Method::Volpath,
+        Method::VolpathDiffuse,
+        Method::VolpathPoly,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Learned => "learned",
+            Method::Volpath => "volpath",
+            Method::VolpathDiffuse => "volpath-diffuse",
+            Method::VolpathPoly => "volpath-poly",
+        }
+    }
+
+    /// Whether the method needs the per-vertex polynomial descriptors.
+    pub fn needs_descriptors(self) -> bool {
+        matches!(self, Method::Learned | Method::VolpathPoly)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            Error::Other(format!(
+                "unknown SSS method '{s}' (expected learned, volpath, volpath-diffuse or volpath-poly)"
+            ))
+        })
+    }
+}
+
+/// Training ranges of the model's material features (REFERENCE.md): inputs
+/// outside them are clamped, never extrapolated.
+const G_RANGE: (f64, f64) = (0.0, 0.95);
+const ETA_RANGE: (f64, f64) = (1.0, 1.5);
+
+/// Free-flight attempts of the polynomial walk before a query counts as
+/// lost: like the model, PT [poly] is conditioned on scattering at least once.
+const POLY_ATTEMPTS: usize = 16;
+
+/// One colour channel of a subsurface material (or all three when monochrome).
+struct Channel {
+    /// The medium in scene units.
+    walk: WalkMedium,
+    /// Kernel size sigma_n (Eq. 16), scene units.
+    sigma_n: f64,
+    /// The material features of the model: alpha_eff', g, 2 (eta - 1.25), clamped.
+    material_features: [f32; 3],
+    descriptors: Option<VertexDescriptors>,
+}
+
+/// A closed mesh made of a subsurface material, with what its method needs.
+pub struct SssObject {
+    mesh: TriangleMesh,
+    /// A BVH of this object alone: walks and projections see no other object.
+    bvh: Bvh,
+    channels: Vec<Channel>,
+    pub lobe: ExitLobe,
+    /// Farthest a projection ray looks: the object's bounding-box diagonal.
+    projection_range: f32,
+}
+
+impl SssObject {
+    /// Channels the medium is traced in: 1 for monochrome media, else 3 (RGB).
+    pub fn channels(&self) -> usize {
+        self.channels.len()
+    }
+}
+
+/// What the renderer resolves per subsurface object, by scene object index.
+pub struct Subsurface {
+    pub method: Method,
+    objects: Vec<Option<SssObject>>,
+}
+
+/// Cost and quality counters of the subsurface stage.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SssStats {
+    pub queries: u64,
+    pub projection_misses: u64,
+    /// Walks that reached the bounce cap or found themselves outside the mesh.
+    pub walk_failures: u64,
+    /// Non-finite model outputs (treated as lost samples).
+    pub non_finite: u64,
+    pub inference: Duration,
+    pub projection: Duration,
+    pub walks: Duration,
+}
+
+impl SssStats {
+    pub fn add(&mut self, other: &SssStats) {
+        self.queries += other.queries;
+        self.projection_misses += other.projection_misses;
+        self.walk_failures += other.walk_failures;
+        self.non_finite += other.non_finite;
+        self.inference += other.inference;
+        self.projection += other.projection;
+        self.walks += other.walks;
+    }
+}
+
+/// An entry into a subsurface object, for one channel.
+pub struct Query {
+    pub object: usize,
+    /// Face of the object's mesh and the barycentrics of the entry point.
+    pub face: u32,
+    pub barycentric: [f32; 2],
+    pub point: Vec3,
+    /// Outward unit geometric normal at the entry point.
+    pub normal: Vec3,
+    /// Unit direction refracted into the medium.
+    pub direction: Vec3,
+    /// Index into the object's channels.
+    pub channel: usize,
+    pub rng: Pcg64Mcg,
+}
+
+/// Where a query leaves the object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Exit {
+    /// Leaves through `point` (outward unit `normal`) into the diffuse exit lobe,
+    /// carrying `weight` (one minus the absorption for `learned`, else 1).
+    Diffuse { point: Vec3, normal: Vec3, weight: f32 },
+    /// Leaves through `point` along the walk's own `direction`.
+    Directional { point: Vec3, normal: Vec3, direction: Vec3 },
+    /// Absorbed, or lost in projection.
+    Lost,
+}
+
+impl Subsurface {
+    /// Prepares every subsurface object of `scene` for `method`: media per
+    /// channel and, for the methods that need them, the descriptor precompute.
+    /// Objects of other materials get nothing.
+    pub fn new(scene: &Scene, method: Method, seed: u64) -> Result<Self> {
+        let mut objects = Vec::with_capacity(scene.objects.len());
+        let mut warned = vec![false; scene.materials.len()];
+        for object in &scene.objects {
+            let material = &scene.materials[object.material];
+            let Surface::Subsurface(medium) = &material.surface else {
+                objects.push(None);
+                continue;
+            };
+            let context = |e: Error| Error::Other(format!("{}: material '{}': {e}", scene.source.display(), material.name));
+            let count = if medium.is_monochrome() { 1 } else { 3 };
+            let clamped_g = medium.g.clamp(G_RANGE.0, G_RANGE.1);
+            let clamped_eta = medium.eta.clamp(ETA_RANGE.0, ETA_RANGE.1);
+            if method == Method::Learned && (clamped_g != medium.g || clamped_eta != medium.eta) && !warned[object.material] {
+                warned[object.material] = true;
+                eprintln!(
+                    "warning: material '{}': g = {}, eta = {} outside the model's training range \
+                     (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
+                    material.name, medium.g, medium.eta
+                );
+            }
+            let mut channels = Vec::with_capacity(count);
+            for c in 0..count {
+                let m = Medium::new(medium.sigma_t[c], medium.albedo[c], medium.g).map_err(context)?;
+                let walk = WalkMedium::new(m.sigma_t, m.albedo, m.g, medium.eta).map_err(context)?;
+                let sigma_n = m.sigma_n();
+                let descriptors = if method.needs_descriptors() {
+                    Some(VertexDescriptors::precompute(
+                        &object.mesh,
+                        sigma_n,
+                        &FitOptions::PAPER,
+                        seed ^ c as u64,
+                    )?)
+                } else {
+                    None
+                };
+                channels.push(Channel {
+                    walk,
+                    sigma_n,
+                    material_features: [
+                        m.effective_albedo() as f32,
+                        clamped_g as f32,
+                        (2.0 * (clamped_eta - 1.25)) as f32,
+                    ],
+                    descriptors,
+                });
+            }
+            let (lo, hi) = object.mesh.bounds();
+            objects.push(Some(SssObject {
+                bvh: Bvh::new(&object.mesh),
+                mesh: object.mesh.clone(),
+                channels,
+                lobe: ExitLobe::new(medium.eta),
+                projection_range: (hi - lo).length(),
+            }));
+        }
+        Ok(Subsurface { method, objects })
+    }
+
+    pub fn object(&self, index: usize) -> Option<&SssObject> {
+        self.objects[index].as_ref()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.objects.iter().all(Option::is_none)
+    }
+
+    /// Resolves every query of one wavefront bounce. `model` is required by `learned`.
+    pub fn resolve(
+        &self,
+        queries: &mut [Query],
+        model: Option<&mut (dyn BssrdfModel + '_)>,
+        stats: &mut SssStats,
+    ) -> Result<Vec<Exit>> {
+        stats.queries += queries.len() as u64;
+        match self.method {
+            Method::Learned => {
+                let model = model.ok_or_else(|| Error::Other("the learned method needs a model".into()))?;
+                self.resolve_learned(queries, model, stats)
+            }
+            Method::VolpathPoly => self.resolve_poly(queries, stats),
+            Method::Volpath | Method::VolpathDiffuse => Ok(self.resolve_mesh_walk(queries, stats)),
+        }
+    }
+
+    fn channel(&self, q: &Query) -> (&SssObject, &Channel) {
+        let object = self.objects[q.object].as_ref().expect("queries name SSS objects");
+        (object, &object.channels[q.channel])
+    }
+
+    /// The incident frame (z along the refracted direction) and the
+    /// interpolated descriptor in it, for a query of a descriptor method.
+    fn local_polynomial(&self, q: &Query) -> (DMat3, Cubic) {
+        let (object, channel) = self.channel(q);
+        let frame = frame_from_z(q.direction.as_dvec3().normalize());
+        let descriptors = channel.descriptors.as_ref().expect("descriptor methods precompute");
+        (frame, descriptors.in_frame(&object.mesh, q.face, q.barycentric, frame))
+    }
+
+    /// Projects `local`, a point in the scaled incident frame, onto the mesh
+    /// along the polynomial's gradient there: the exit point and its normal.
+    fn project_local(&self, q: &Query, (frame, poly): &(DMat3, Cubic), local: DVec3) -> Option<(Vec3, Vec3)> {
+        let (object, channel) = self.channel(q);
+        let point = q.point.as_dvec3() + channel.sigma_n * (*frame * local);
+        let gradient = *frame * poly.gradient(local);
+        let hit = project(&object.bvh, point.as_vec3(), gradient.as_vec3(), object.projection_range)?;
+        Some((hit.point, object.mesh.face_normal(hit.face as usize)))
+    }
+
+    fn resolve_learned(&self, queries: &mut [Query], model: &mut dyn BssrdfModel, stats: &mut SssStats) -> Result<Vec<Exit>> {
+        let n = queries.len();
+        let mut features = vec![0f32; n * FEATURES.len()];
+        let mut z = vec![0f32; n * Z];
+        let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
+        features
+            .par_chunks_exact_mut(FEATURES.len())
+            .zip(z.par_chunks_exact_mut(Z))
+            .zip(queries.par_iter_mut().zip(&locals))
+            .for_each(|((row, z), (q, (_, poly)))| {
+                let (_, channel) = self.channel(q);
+                for (f, c) in row[..N_COEFFS].iter_mut().zip(poly.0) {
+                    *f = c as f32;
+                }
+                row[N_COEFFS..].copy_from_slice(&channel.material_features);
+                let [a, b] = standard_normals(glam::Vec2::new(q.rng.random(), q.rng.random()));
+                let [c, d] = standard_normals(glam::Vec2::new(q.rng.random(), q.rng.random()));
+                z.copy_from_slice(&[a, b, c, d]);
+            });
+        let start = Instant::now();
+        let mut latent = vec![0f32; n * LATENT];
+        let mut absorption = vec![0f32; n];
+        let mut exit = vec![0f32; n * EXIT];
+        model.shade(&features, &mut latent, &mut absorption)?;
+        model.decode(&latent, &z, &mut exit)?;
+        stats.inference += start.elapsed();
+
+        let start = Instant::now();
+        let exits: Vec<(Exit, bool)> = queries
+            .par_iter()
+            .zip(&locals)
+            .zip(exit.par_chunks_exact(EXIT))
+            .zip(absorption.par_iter())
+            .map(|(((q, local_frame), e), &a)| {
+                let local = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+                if !local.is_finite() || !a.is_finite() {
+                    return (Exit::Lost, true);
+                }
+                match self.project_local(q, local_frame, local) {
+                    Some((point, normal)) => (
+                        Exit::Diffuse {
+                            point,
+                            normal,
+                            weight: 1.0 - a.clamp(0.0, 1.0),
+                        },
+                        false,
+                    ),
+                    None => (Exit::Lost, false),
+                }
+            })
+            .collect();
+        stats.projection += start.elapsed();
+        stats.non_finite += exits.iter().filter(|(_, bad)| *bad).count() as u64;
+        stats.projection_misses += exits
+            .iter()
+            .filter(|(e, bad)| *e == Exit::Lost && !bad)
+            .count() as u64;
+        Ok(exits.into_iter().map(|(e, _)| e).collect())
+    }
+
+    fn resolve_poly(&self, queries: &mut [Query], stats: &mut SssStats) -> Result<Vec<Exit>> {
+        let start = Instant::now();
+        let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
+        let walks: Vec<Option<DVec3>> = queries
+            .par_iter_mut()
+            .zip(&locals)
+            .map(|(q, &(_, poly))| {
+                let (_, channel) = self.channel(q);
+                let walk = WalkMedium {
+                    sigma_t: channel.walk.sigma_t * channel.sigma_n,
+                    ..channel.walk
+                };
+                let boundary = PolyBoundary { poly };
+                for _ in 0..POLY_ATTEMPTS {
+                    match trace_path(&boundary, &walk, DVec3::Z * 1e-9, DVec3::Z, &mut q.rng) {
+                        PathOutcome::Exit { position, .. } => return Some(position),
+                        PathOutcome::Unscattered { .. } => continue,
+                        _ => return None,
+                    }
+                }
+                None
+            })
+            .collect();
+        stats.walks += start.elapsed();
+        let start = Instant::now();
+        let exits: Vec<(Exit, bool)> = queries
+            .par_iter()
+            .zip(&locals)
+            .zip(walks)
+            .map(|((q, local_frame), local)| match local {
+                None => (Exit::Lost, false),
+                Some(local) => match self.project_local(q, local_frame, local) {
+                    Some((point, normal)) => (
+                        Exit::Diffuse {
+                            point,
+                            normal,
+                            weight: 1.0,
+                        },
+                        false,
+                    ),
+                    None => (Exit::Lost, true),
+                },
+            })
+            .collect();
+        stats.projection += start.elapsed();
+        stats.projection_misses += exits.iter().filter(|(_, missed)| *missed).count() as u64;
+        Ok(exits.into_iter().map(|(e, _)| e).collect())
+    }
+
+    fn resolve_mesh_walk(&self, queries: &mut [Query], stats: &mut SssStats) -> Vec<Exit> {
+        let start = Instant::now();
+        let diffuse = self.method == Method::VolpathDiffuse;
+        let exits: Vec<(Exit, bool)> = queries
+            .par_iter_mut()
+            .map(|q| {
+                let object = self.objects[q.object].as_ref().expect("queries name SSS objects");
+                let boundary = MeshBoundary::new(&object.mesh, &object.bvh);
+                let start = boundary.entry_point(q.point.as_dvec3(), q.normal.as_dvec3());
+                let walk = &object.channels[q.channel].walk;
+                match trace_path(&boundary, walk, start, q.direction.as_dvec3(), &mut q.rng) {
+                    PathOutcome::Exit {
+                        position,
+                        normal,
+                        direction,
+                        ..
+                    } if !diffuse => (
+                        Exit::Directional {
+                            point: position.as_vec3(),
+                            normal: normal.as_vec3(),
+                            direction: direction.as_vec3(),
+                        },
+                        false,
+                    ),
+                    PathOutcome::Exit { position, normal, .. } => (
+                        Exit::Diffuse {
+                            point: position.as_vec3(),
+                            normal: normal.as_vec3(),
+                            weight: 1.0,
+                        },
+                        false,
+                    ),
+                    // Straight through without scattering: specular transmission for both.
+                    PathOutcome::Unscattered {
+                        position,
+                        normal,
+                        direction,
+                    } => (
+                        Exit::Directional {
+                            point: position.as_vec3(),
+                            normal: normal.as_vec3(),
+                            direction: direction.as_vec3(),
+                        },
+                        false,
+                    ),
+                    PathOutcome::Absorbed { .. } => (Exit::Lost, false),
+                    PathOutcome::Capped | PathOutcome::Leaked => (Exit::Lost, true),
+                }
+            })
+            .collect();
+        stats.walks += start.elapsed();
+        stats.walk_failures += exits.iter().filter(|(_, failed)| *failed).count() as u64;
+        exits.into_iter().map(|(e, _)| e).collect()
+    }
+}

@@ -1,0 +1,194 @@
+//! The renderer's physics and bookkeeping, on scenes built in code: the
+//! furnace (no energy gain, volpath exact), method agreement on a sphere,
+//! determinism across thread counts, and skipping what a scene does not use.
+
+use std::path::PathBuf;
+
+use glam::{Affine3A, Vec3};
+use sss::geometry::procedural::Shape;
+use sss::inference::BackendChoice;
+use sss::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
+use sss::render::{Method, RenderOptions, Renderer};
+
+fn model_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
+}
+
+fn options(method: Method, spp: u32, size: u32) -> RenderOptions {
+    RenderOptions {
+        width: size,
+        height: size,
+        spp: Some(spp),
+        time_budget: None,
+        max_depth: 64,
+        seed: 7,
+        method,
+        model: model_dir(),
+        backend: BackendChoice::Native,
+        threads: 1,
+        progress: false,
+    }
+}
+
+/// A camera at distance 4 on +z looking at the origin, framing a unit sphere.
+fn camera() -> Camera {
+    Camera {
+        world_from_camera: Affine3A::from_translation(Vec3::new(0.0, 0.0, 4.0)),
+        yfov: 32f32.to_radians(),
+        aspect_ratio: Some(1.0),
+    }
+}
+
+/// A unit SSS sphere alone in a constant environment.
+fn sphere_scene(medium: SubsurfaceMedium, environment: f32) -> Scene {
+    Scene {
+        source: PathBuf::from("test-sphere"),
+        camera: camera(),
+        objects: vec![Object {
+            name: "sphere".into(),
+            mesh: Shape::Sphere { radius: 1.0 }.mesh(48).unwrap(),
+            material: 0,
+        }],
+        materials: vec![Material {
+            name: "medium".into(),
+            emission: Vec3::ZERO,
+            surface: Surface::Subsurface(medium),
+        }],
+        environment: Some(Environment::Constant(Vec3::splat(environment))),
+        punctual_lights: Vec::new(),
+    }
+}
+
+/// Mean and standard error of the pixels that see the sphere (the centre disc).
+fn disc_mean(pixels: &[Vec3], size: u32, channel: usize) -> (f64, f64) {
+    let c = size as f32 / 2.0;
+    let values: Vec<f64> = (0..size * size)
+        .filter(|&i| {
+            let (x, y) = ((i % size) as f32 + 0.5 - c, (i / size) as f32 + 0.5 - c);
+            (x * x + y * y).sqrt() < 0.6 * c
+        })
+        .map(|i| f64::from(pixels[i as usize][channel]))
+        .collect();
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
+
+fn render(scene: &Scene, options: RenderOptions) -> (Vec<Vec3>, sss::render::RenderStats) {
+    let mut renderer = Renderer::new(scene, options).unwrap();
+    let (film, stats) = renderer.render().unwrap();
+    (film.pixels(), stats)
+}
+
+/// Furnace: albedo 1, eta 1, white environment. Every method returns at most
+/// the environment's radiance; volpath returns it within noise.
+#[test]
+fn furnace_no_energy_gain() {
+    let medium = SubsurfaceMedium {
+        sigma_t: [10.0; 3],
+        albedo: [1.0; 3],
+        g: 0.0,
+        eta: 1.0,
+    };
+    let scene = sphere_scene(medium, 1.0);
+    for method in Method::ALL {
+        let (pixels, stats) = render(&scene, options(method, 16, 24));
+        let (mean, se) = disc_mean(&pixels, 24, 1);
+        eprintln!("furnace {method}: {mean:.4} +- {se:.4}; {}", stats.summary());
+        assert!(pixels.iter().all(|p| p.is_finite()), "{method}: non-finite pixel");
+        assert!(mean <= 1.0 + 4.0 * se + 1e-6, "{method}: energy gain {mean} +- {se}");
+        if method == Method::Volpath || method == Method::VolpathDiffuse {
+            assert!((mean - 1.0).abs() <= 4.0 * se + 1e-6, "{method}: {mean} +- {se}");
+        }
+    }
+}
+
+/// A monochrome sphere in a uniform white environment: the exit direction
+/// does not matter there, so volpath, volpath-diffuse and volpath-poly (the
+/// quadric is exact) agree within noise; learned is reported against volpath.
+#[test]
+fn methods_agree_on_a_sphere() {
+    let medium = SubsurfaceMedium {
+        sigma_t: [20.0; 3],
+        albedo: [0.95; 3],
+        g: 0.5,
+        eta: 1.33,
+    };
+    let scene = sphere_scene(medium, 1.0);
+    let size = 24;
+    let results: Vec<(Method, f64, f64)> = Method::ALL
+        .into_iter()
+        .map(|method| {
+            let (pixels, stats) = render(&scene, options(method, 48, size));
+            let (mean, se) = disc_mean(&pixels, size, 0);
+            eprintln!("sphere {method}: {mean:.4} +- {se:.4}; {}", stats.summary());
+            (method, mean, se)
+        })
+        .collect();
+    let (_, reference, reference_se) = results[1];
+    for &(method, mean, se) in &results {
+        let combined = (se * se + reference_se * reference_se).sqrt();
+        let relative = (mean - reference) / reference;
+        eprintln!("{method} vs volpath: relative error {relative:+.4} ({:.1} combined SE)", (mean - reference) / combined);
+        if method == Method::Learned {
+            // Reported; the bound only catches a broken pipeline.
+            assert!(relative.abs() < 0.25, "learned vs volpath: {relative}");
+        } else {
+            assert!((mean - reference).abs() <= 4.0 * combined, "{method}: {mean} vs {reference} +- {combined}");
+        }
+    }
+}
+
+/// Same seed and spp give the same image on 1 and 2 threads, for every method
+/// (chromatic medium: the channel split is exercised).
+#[test]
+fn deterministic_across_thread_counts() {
+    let medium = SubsurfaceMedium {
+        sigma_t: [8.0, 12.0, 20.0],
+        albedo: [0.9, 0.8, 0.95],
+        g: 0.3,
+        eta: 1.4,
+    };
+    let scene = sphere_scene(medium, 1.0);
+    for method in Method::ALL {
+        let images: Vec<Vec<Vec3>> = [1, 2]
+            .into_iter()
+            .map(|threads| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                pool.install(|| render(&scene, options(method, 4, 16)).0)
+            })
+            .collect();
+        assert!(images[0] == images[1], "{method}: images differ between 1 and 2 threads");
+        assert!(images[0].iter().any(|p| p.x != p.z), "{method}: chromatic medium rendered grey");
+    }
+}
+
+/// A scene without subsurface materials loads no model and precomputes
+/// nothing: it renders with the model folder pointing nowhere and the ONNX
+/// backend requested. The same settings fail on an SSS scene, so the test can fail.
+#[test]
+fn no_subsurface_loads_no_model() {
+    let mut scene = sphere_scene(
+        SubsurfaceMedium {
+            sigma_t: [10.0; 3],
+            albedo: [0.9; 3],
+            g: 0.0,
+            eta: 1.0,
+        },
+        1.0,
+    );
+    let mut o = options(Method::Learned, 2, 8);
+    o.model = PathBuf::from("/nonexistent/model");
+    o.backend = BackendChoice::Onnx;
+    let err = Renderer::new(&scene, o.clone()).err().expect("an SSS scene needs the model");
+    assert!(err.to_string().contains("/nonexistent/model"), "{err}");
+    scene.materials[0].surface = Surface::Diffuse { albedo: Vec3::splat(0.5) };
+    let mut renderer = Renderer::new(&scene, o).unwrap();
+    let (film, stats) = renderer.render().unwrap();
+    assert_eq!(stats.backend, None);
+    assert_eq!(stats.sss.queries, 0);
+    // A white-lit diffuse sphere of albedo 0.5 in a white furnace: exactly 0.5 on average.
+    let (mean, se) = disc_mean(&film.pixels(), 8, 0);
+    assert!((mean - 0.5).abs() < 4.0 * se + 1e-3, "{mean} +- {se}");
+}
