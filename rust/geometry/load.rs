@@ -82,63 +82,135 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
 
 /// Every triangle primitive of the default (or first) scene, transformed to world space.
 pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
-    let (document, buffers, _) = gltf::import(path).map_err(|e| Error::parse(path, e.to_string()))?;
-    let scene = document
-        .default_scene()
-        .or_else(|| document.scenes().next())
-        .ok_or_else(|| Error::parse(path, "no scene"))?;
+    let (document, buffers) = import_gltf(path)?;
     let mut positions = Vec::new();
     let mut normals = Vec::new();
     let mut indices = Vec::new();
-    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
-    while let Some((node, parent)) = stack.pop() {
-        let world_from_node = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
-        stack.extend(node.children().map(|c| (c, world_from_node)));
+    for (node, world_from_node) in world_nodes(&default_scene(path, &document)?) {
         let Some(mesh) = node.mesh() else { continue };
-        let normal_matrix = world_from_node.inverse().transpose();
-        let flip = world_from_node.determinant() < 0.0;
         for primitive in mesh.primitives() {
-            if primitive.mode() != gltf::mesh::Mode::Triangles {
-                return Err(Error::parse(
-                    path,
-                    format!(
-                        "mesh '{}': only triangle primitives are supported",
-                        mesh.name().unwrap_or("?")
-                    ),
-                ));
-            }
-            let reader = primitive.reader(|b| Some(&buffers[b.index()]));
-            let Some(p) = reader.read_positions() else {
-                return Err(Error::parse(path, "primitive without POSITION"));
-            };
+            let triangles = world_triangles(path, &mesh, &primitive, &buffers, world_from_node)?;
             let base = positions.len() as u32;
-            let count = p.len();
-            positions.extend(p.map(|p| world_from_node.transform_point3(Vec3::from(p))));
-            match reader.read_normals() {
-                Some(n) => normals.extend(n.map(|n| normal_matrix.transform_vector3(Vec3::from(n)))),
-                None => normals.resize(positions.len(), Vec3::ZERO),
-            }
-            let local: Vec<u32> = match reader.read_indices() {
-                Some(i) => i.into_u32().collect(),
-                None => (0..count as u32).collect(),
-            };
-            if !local.len().is_multiple_of(3) {
-                return Err(Error::parse(path, "index count is not a multiple of 3"));
-            }
-            indices.extend(local.chunks_exact(3).map(|t| {
-                let t = [t[0] + base, t[1] + base, t[2] + base];
-                if flip {
-                    [t[0], t[2], t[1]]
-                } else {
-                    t
-                }
-            }));
+            positions.extend(triangles.positions);
+            normals.extend(triangles.normals);
+            indices.extend(triangles.indices.iter().map(|t| t.map(|i| i + base)));
         }
     }
     if indices.is_empty() {
         return Err(Error::parse(path, "no triangles in the scene"));
     }
     TriangleMesh::new(name_of(path), positions, indices, Some(normals))
+}
+
+/// A glTF document and its buffers. Images are not decoded (no loader here uses
+/// textures), and a buffer that cannot be read is named by its URI.
+pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>)> {
+    let gltf::Gltf { document, mut blob } = gltf::Gltf::open(path).map_err(|e| Error::parse(path, e.to_string()))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let mut buffers = Vec::new();
+    for buffer in document.buffers() {
+        let name = match buffer.source() {
+            gltf::buffer::Source::Uri(uri) if !uri.starts_with("data:") => format!("buffer '{uri}'"),
+            _ => format!("buffer {}", buffer.index()),
+        };
+        let data = gltf::buffer::Data::from_source_and_blob(buffer.source(), Some(base), &mut blob)
+            .map_err(|e| Error::parse(path, format!("{name}: {e}")))?;
+        if data.len() < buffer.length() {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "{name}: {} bytes, but the file declares {}",
+                    data.len(),
+                    buffer.length()
+                ),
+            ));
+        }
+        buffers.push(data);
+    }
+    Ok((document, buffers))
+}
+
+/// The scene a file shows: its default scene, else its first.
+pub fn default_scene<'a>(path: &Path, document: &'a gltf::Document) -> Result<gltf::Scene<'a>> {
+    document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+        .ok_or_else(|| Error::parse(path, "no scene"))
+}
+
+/// Every node of `scene` with its world transform, depth first in file order
+/// (parents before children).
+pub fn world_nodes<'a>(scene: &gltf::Scene<'a>) -> Vec<(gltf::Node<'a>, Mat4)> {
+    let mut nodes = Vec::new();
+    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
+    stack.reverse();
+    while let Some((node, parent)) = stack.pop() {
+        let world_from_node = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+        let first_child = stack.len();
+        stack.extend(node.children().map(|c| (c, world_from_node)));
+        stack[first_child..].reverse();
+        nodes.push((node, world_from_node));
+    }
+    nodes
+}
+
+/// One primitive's triangles in world space, not yet validated.
+pub struct WorldTriangles {
+    pub positions: Vec<Vec3>,
+    /// Per position; zero where the file has no normals (computed later).
+    pub normals: Vec<Vec3>,
+    pub indices: Vec<[u32; 3]>,
+}
+
+/// Reads a triangle primitive under `world_from_node`: normals by the inverse
+/// transpose, and the winding flipped when the transform mirrors, so that
+/// outward stays outward.
+pub fn world_triangles(
+    path: &Path,
+    mesh: &gltf::Mesh,
+    primitive: &gltf::Primitive,
+    buffers: &[gltf::buffer::Data],
+    world_from_node: Mat4,
+) -> Result<WorldTriangles> {
+    let mesh_name = mesh
+        .name()
+        .map_or_else(|| format!("mesh {}", mesh.index()), |n| format!("mesh '{n}'"));
+    if primitive.mode() != gltf::mesh::Mode::Triangles {
+        return Err(Error::parse(
+            path,
+            format!("{mesh_name}: only triangle primitives are supported"),
+        ));
+    }
+    let reader = primitive.reader(|b| Some(&buffers[b.index()]));
+    let Some(p) = reader.read_positions() else {
+        return Err(Error::parse(path, format!("{mesh_name}: primitive without POSITION")));
+    };
+    let positions: Vec<Vec3> = p.map(|p| world_from_node.transform_point3(Vec3::from(p))).collect();
+    let normal_matrix = world_from_node.inverse().transpose();
+    let normals = match reader.read_normals() {
+        Some(n) => n.map(|n| normal_matrix.transform_vector3(Vec3::from(n))).collect(),
+        None => vec![Vec3::ZERO; positions.len()],
+    };
+    let local: Vec<u32> = match reader.read_indices() {
+        Some(i) => i.into_u32().collect(),
+        None => (0..positions.len() as u32).collect(),
+    };
+    if !local.len().is_multiple_of(3) {
+        return Err(Error::parse(
+            path,
+            format!("{mesh_name}: index count is not a multiple of 3"),
+        ));
+    }
+    let flip = world_from_node.determinant() < 0.0;
+    let indices = local
+        .chunks_exact(3)
+        .map(|t| if flip { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] })
+        .collect();
+    Ok(WorldTriangles {
+        positions,
+        normals,
+        indices,
+    })
 }
 
 #[cfg(test)]

@@ -1,0 +1,557 @@
+//! glTF 2.0 (.gltf/.glb) to [`Scene`]: the default (or first) scene's node
+//! hierarchy in world space, one [`Object`] per triangle primitive instance.
+//!
+//! Materials, one per glTF material (primitives without one get a grey diffuse
+//! of albedo 0.8); textures are ignored with a warning:
+//!
+//! * emission = `emissiveFactor` x `KHR_materials_emissive_strength` (default 1).
+//! * **Subsurface** when the material has `KHR_materials_volume_scatter` (read
+//!   raw: the gltf crate does not know it) or SSS keys in its `extras`. Per RGB
+//!   channel, sigma_t = -ln(`attenuationColor`) / `attenuationDistance`
+//!   (KHR_materials_volume; the colour must lie in (0, 1) and the distance be
+//!   finite and > 0, as the walk needs sigma_t > 0); the single-scattering
+//!   albedo comes from `multiscatterColor` A (default 0) by the Kulla-Conty
+//!   inversion of the KHR_materials_volume_scatter draft,
+//!   albedo = 1 - (4.09712 + 4.20863 A - sqrt(9.59217 + 41.6808 A + 17.7126 A^2))^2,
+//!   clamped to [0, 1]; g = `scatterAnisotropy` (default 0); eta =
+//!   `KHR_materials_ior` (default 1.5). Material `extras`
+//!   `{"sigma_t": [r, g, b] or x, "albedo": [r, g, b] or x, "g": x, "eta": x}`
+//!   override any of these. The ranges are those of [`WalkMedium::new`].
+//! * else **Dielectric** when `KHR_materials_transmission` has a factor > 0
+//!   (eta = ior, default 1.5; absorption in a volume is not modelled).
+//! * else **Diffuse** with albedo `baseColorFactor` (rgb).
+//!
+//! An SSS object must be a closed mesh (the walk needs an inside), unless
+//! [`LoadOptions::allow_open_sss`]; a closed one wound inward is flipped.
+//!
+//! The environment is the `"environment"` key of the scene's `extras` (else the
+//! asset's): `{"color": [r, g, b]}` or `{"map": "file.exr" | "file.hdr",
+//! "strength": s}`, the map relative to the glTF file. KHR_lights_punctual
+//! lights shine along their node's -z; `range` is ignored (the renderer's
+//! lights fall off physically). The camera is the first perspective camera in
+//! the node hierarchy, its node's scale removed.
+
+use std::path::Path;
+
+use glam::{Affine3A, Mat4, Vec3};
+use serde::Deserialize;
+use serde_json::Value;
+
+use super::scene::{Camera, Environment, Material, Object, PunctualLight, Scene, SubsurfaceMedium, Surface};
+use crate::error::{Error, Result};
+use crate::geometry::load::{default_scene, import_gltf, world_nodes, world_triangles};
+use crate::geometry::TriangleMesh;
+use crate::volpath::WalkMedium;
+
+/// What [`load`] tolerates.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoadOptions {
+    /// Keep SSS objects whose mesh is not closed, with a warning, instead of
+    /// failing: for a quick look at a scene, not for a correct image (the walk
+    /// can leave such a mesh through a hole).
+    pub allow_open_sss: bool,
+}
+
+/// Albedo of the primitives that have no material.
+const DEFAULT_ALBEDO: f32 = 0.8;
+
+/// Index of refraction when KHR_materials_ior is absent (glTF's default).
+const DEFAULT_IOR: f32 = 1.5;
+
+/// Loads and validates a scene; every error names the file and the element.
+pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
+    let (document, buffers) = import_gltf(path)?;
+    let scene = default_scene(path, &document)?;
+    let nodes = world_nodes(&scene);
+    let mut materials = document
+        .materials()
+        .map(|m| material(path, &m))
+        .collect::<Result<Vec<_>>>()?;
+    let mut default_material = None;
+    let mut objects = Vec::new();
+    for (node, world_from_node) in &nodes {
+        let Some(mesh) = node.mesh() else { continue };
+        for primitive in mesh.primitives() {
+            let material = match primitive.material().index() {
+                Some(index) => index,
+                None => *default_material.get_or_insert_with(|| {
+                    materials.push(Material {
+                        name: "default".into(),
+                        emission: Vec3::ZERO,
+                        surface: Surface::Diffuse {
+                            albedo: Vec3::splat(DEFAULT_ALBEDO),
+                        },
+                    });
+                    materials.len() - 1
+                }),
+            };
+            let name = object_name(node, &mesh, primitive.index());
+            let t = world_triangles(path, &mesh, &primitive, &buffers, *world_from_node)?;
+            let mesh = TriangleMesh::new(name.clone(), t.positions, t.indices, Some(t.normals))
+                .map_err(|e| Error::parse(path, e.to_string()))?;
+            if mesh.dropped_degenerate > 0 {
+                eprintln!(
+                    "warning: {}: mesh '{name}': dropped {} degenerate triangles",
+                    path.display(),
+                    mesh.dropped_degenerate
+                );
+            }
+            let mesh = match materials[material].surface {
+                Surface::Subsurface(_) => closed_outward(path, mesh, &materials[material].name, options)?,
+                _ => mesh,
+            };
+            objects.push(Object { name, mesh, material });
+        }
+    }
+    let camera = camera(path, &nodes)?;
+    let punctual_lights = punctual_lights(path, &nodes)?;
+    let environment = environment(path, &document, &scene)?;
+    let emits = objects
+        .iter()
+        .any(|o| materials[o.material].emission.max_element() > 0.0)
+        || environment.as_ref().is_some_and(emits_light)
+        || punctual_lights.iter().any(|&l| power(l).max_element() > 0.0);
+    if !emits {
+        return Err(Error::parse(
+            path,
+            "nothing emits light (no emissive material on any mesh, no environment, no punctual light)",
+        ));
+    }
+    Ok(Scene {
+        source: path.to_path_buf(),
+        camera,
+        objects,
+        materials,
+        environment,
+        punctual_lights,
+    })
+}
+
+/// "node/mesh", with "#k" for primitive k of a mesh that has several.
+fn object_name(node: &gltf::Node, mesh: &gltf::Mesh, primitive: usize) -> String {
+    let node_name = node
+        .name()
+        .map_or_else(|| format!("node{}", node.index()), str::to_owned);
+    let mesh_name = mesh
+        .name()
+        .map_or_else(|| format!("mesh{}", mesh.index()), str::to_owned);
+    if mesh.primitives().len() > 1 {
+        format!("{node_name}/{mesh_name}#{primitive}")
+    } else {
+        format!("{node_name}/{mesh_name}")
+    }
+}
+
+/// SSS parameters given directly in a material's `extras`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(default)]
+struct MediumExtras {
+    sigma_t: Option<Channels>,
+    albedo: Option<Channels>,
+    g: Option<f64>,
+    eta: Option<f64>,
+}
+
+/// One value for all three channels, or one each.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(untagged)]
+enum Channels {
+    Gray(f64),
+    Rgb([f64; 3]),
+}
+
+impl Channels {
+    fn rgb(self) -> [f64; 3] {
+        match self {
+            Channels::Gray(x) => [x; 3],
+            Channels::Rgb(rgb) => rgb,
+        }
+    }
+}
+
+/// The KHR_materials_volume_scatter draft's parameters.
+#[derive(Debug, Deserialize)]
+#[serde(default, rename_all = "camelCase")]
+struct VolumeScatter {
+    multiscatter_color: [f64; 3],
+    scatter_anisotropy: f64,
+}
+
+impl Default for VolumeScatter {
+    fn default() -> Self {
+        VolumeScatter {
+            multiscatter_color: [0.0; 3],
+            scatter_anisotropy: 0.0,
+        }
+    }
+}
+
+fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
+    let name = m
+        .name()
+        .map_or_else(|| format!("material{}", m.index().unwrap_or(0)), str::to_owned);
+    let fail = |message: String| Error::parse(path, format!("material '{name}': {message}"));
+    let pbr = m.pbr_metallic_roughness();
+    if pbr.base_color_texture().is_some()
+        || pbr.metallic_roughness_texture().is_some()
+        || m.normal_texture().is_some()
+        || m.occlusion_texture().is_some()
+        || m.emissive_texture().is_some()
+    {
+        eprintln!(
+            "warning: {}: material '{name}': textures are ignored (factors only)",
+            path.display()
+        );
+    }
+    let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
+    if !(emission.is_finite() && emission.min_element() >= 0.0) {
+        return Err(fail(format!("emission {emission} must be finite and >= 0")));
+    }
+    let ior = m.ior().unwrap_or(DEFAULT_IOR);
+    let surface = if let Some(medium) = subsurface(m, ior, &fail)? {
+        Surface::Subsurface(medium)
+    } else if m.transmission().is_some_and(|t| t.transmission_factor() > 0.0) {
+        if !(ior.is_finite() && ior > 0.0) {
+            return Err(fail(format!("ior = {ior}: expected a finite value > 0")));
+        }
+        if m.volume().is_some_and(|v| v.attenuation_distance().is_finite()) {
+            eprintln!(
+                "warning: {}: material '{name}': volume absorption without KHR_materials_volume_scatter \
+                 is ignored (clear glass)",
+                path.display()
+            );
+        }
+        Surface::Dielectric { eta: ior }
+    } else {
+        let albedo = Vec3::from_slice(&pbr.base_color_factor()[..3]);
+        if !(albedo.is_finite() && albedo.min_element() >= 0.0 && albedo.max_element() <= 1.0) {
+            return Err(fail(format!("baseColorFactor {albedo} must lie in [0, 1]")));
+        }
+        Surface::Diffuse { albedo }
+    };
+    Ok(Material {
+        name,
+        emission,
+        surface,
+    })
+}
+
+/// The medium, when the material asks for one (see the module doc), validated
+/// per channel by [`WalkMedium::new`].
+fn subsurface(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Error) -> Result<Option<SubsurfaceMedium>> {
+    let extras: MediumExtras = match m.extras() {
+        Some(raw) => match serde_json::from_str::<Value>(raw.get()) {
+            Ok(value @ Value::Object(_)) => serde_json::from_value(value).map_err(|e| fail(format!("extras: {e}")))?,
+            _ => MediumExtras::default(),
+        },
+        None => MediumExtras::default(),
+    };
+    let scatter = m.extension_value("KHR_materials_volume_scatter");
+    let from_extras = extras.sigma_t.is_some() || extras.albedo.is_some() || extras.g.is_some() || extras.eta.is_some();
+    if scatter.is_none() && !from_extras {
+        return Ok(None);
+    }
+    let scatter: VolumeScatter = match scatter {
+        Some(value) => {
+            serde_json::from_value(value.clone()).map_err(|e| fail(format!("KHR_materials_volume_scatter: {e}")))?
+        }
+        None => VolumeScatter::default(),
+    };
+    let sigma_t = match extras.sigma_t {
+        Some(channels) => channels.rgb(),
+        None => sigma_t_from_volume(m, fail)?,
+    };
+    let albedo = match extras.albedo {
+        Some(channels) => channels.rgb(),
+        None => {
+            let a = scatter.multiscatter_color;
+            if !a.iter().all(|c| (0.0..=1.0).contains(c)) {
+                return Err(fail(format!("multiscatterColor {a:?} must lie in [0, 1]")));
+            }
+            a.map(albedo_from_multiscatter)
+        }
+    };
+    let g = extras.g.unwrap_or(scatter.scatter_anisotropy);
+    let eta = extras.eta.unwrap_or(f64::from(ior));
+    for c in 0..3 {
+        WalkMedium::new(sigma_t[c], albedo[c], g, eta).map_err(|e| fail(format!("subsurface medium: {e}")))?;
+    }
+    Ok(Some(SubsurfaceMedium {
+        sigma_t,
+        albedo,
+        g,
+        eta,
+    }))
+}
+
+/// sigma_t = -ln(attenuationColor) / attenuationDistance, per channel.
+fn sigma_t_from_volume(m: &gltf::Material, fail: &dyn Fn(String) -> Error) -> Result<[f64; 3]> {
+    let Some(volume) = m.volume() else {
+        return Err(fail(
+            "subsurface without KHR_materials_volume or extras sigma_t: the extinction is unknown".into(),
+        ));
+    };
+    let distance = volume.attenuation_distance();
+    if !(distance.is_finite() && distance > 0.0) {
+        return Err(fail(format!(
+            "attenuationDistance = {distance}: a subsurface medium needs a finite distance > 0 (sigma_t > 0)"
+        )));
+    }
+    let color = volume.attenuation_color();
+    if !color.iter().all(|&c| c > 0.0 && c < 1.0) {
+        return Err(fail(format!(
+            "attenuationColor {color:?}: each channel must lie in (0, 1) (sigma_t finite and > 0)"
+        )));
+    }
+    Ok(color.map(|c| -f64::from(c).ln() / f64::from(distance)))
+}
+
+/// Single-scattering albedo from the multiple-scattering colour (Kulla and
+/// Conty 2017, as in the KHR_materials_volume_scatter draft).
+fn albedo_from_multiscatter(a: f64) -> f64 {
+    let s = 4.09712 + 4.20863 * a - (9.59217 + 41.6808 * a + 17.7126 * a * a).sqrt();
+    (1.0 - s * s).clamp(0.0, 1.0)
+}
+
+/// An SSS boundary must be closed and wound outward: the walk decides inside
+/// from the winding.
+fn closed_outward(path: &Path, mesh: TriangleMesh, material: &str, options: &LoadOptions) -> Result<TriangleMesh> {
+    let t = mesh.topology();
+    if !t.is_closed() {
+        let message = format!(
+            "mesh '{}' has material '{material}' (subsurface) but is not closed: {} boundary edges, \
+             {} non-manifold edges, {} inconsistently oriented edges",
+            mesh.name, t.boundary_edges, t.non_manifold_edges, t.inconsistent_edges
+        );
+        if !options.allow_open_sss {
+            return Err(Error::parse(path, message));
+        }
+        eprintln!("warning: {}: {message}; kept (allow_open_sss)", path.display());
+        return Ok(mesh);
+    }
+    let volume: f64 = (0..mesh.indices.len())
+        .map(|f| {
+            let [a, b, c] = mesh.triangle(f).map(|p| p.as_dvec3());
+            a.dot(b.cross(c)) / 6.0
+        })
+        .sum();
+    let (lo, hi) = mesh.bounds();
+    if volume.abs() <= 1e-9 * f64::from((hi - lo).max_element()).powi(3) {
+        return Err(Error::parse(
+            path,
+            format!("mesh '{}' (subsurface) encloses no volume", mesh.name),
+        ));
+    }
+    if volume > 0.0 {
+        return Ok(mesh);
+    }
+    eprintln!(
+        "warning: {}: mesh '{}' is wound inward; flipped it (and its normals) outward",
+        path.display(),
+        mesh.name
+    );
+    // Normals come from the same exporter as the winding, so they point inward too.
+    Ok(TriangleMesh {
+        indices: mesh.indices.iter().map(|&[a, b, c]| [a, c, b]).collect(),
+        normals: mesh.normals.iter().map(|&n| -n).collect(),
+        ..mesh
+    })
+}
+
+fn camera(path: &Path, nodes: &[(gltf::Node, Mat4)]) -> Result<Camera> {
+    let perspective = nodes
+        .iter()
+        .find_map(|(node, world)| match node.camera()?.projection() {
+            gltf::camera::Projection::Perspective(p) => Some((node, world, p.yfov(), p.aspect_ratio())),
+            gltf::camera::Projection::Orthographic(_) => None,
+        });
+    let Some((node, world_from_node, yfov, aspect_ratio)) = perspective else {
+        return Err(Error::parse(
+            path,
+            if nodes.iter().any(|(n, _)| n.camera().is_some()) {
+                "only orthographic cameras, which are not supported: add a perspective camera"
+            } else {
+                "no camera: add a node with a perspective camera"
+            },
+        ));
+    };
+    let fail = |message: String| {
+        let name = node
+            .name()
+            .map_or_else(|| format!("node{}", node.index()), str::to_owned);
+        Error::parse(path, format!("camera node '{name}': {message}"))
+    };
+    if !(yfov > 0.0 && yfov < std::f32::consts::PI) {
+        return Err(fail(format!("yfov = {yfov}: expected radians in (0, pi)")));
+    }
+    if let Some(aspect) = aspect_ratio.filter(|a| !(a.is_finite() && *a > 0.0)) {
+        return Err(fail(format!("aspectRatio = {aspect}: expected a finite value > 0")));
+    }
+    let (_, rotation, translation) = world_from_node.to_scale_rotation_translation();
+    if !(rotation.is_finite() && translation.is_finite()) {
+        return Err(fail("degenerate transform".into()));
+    }
+    Ok(Camera {
+        world_from_camera: Affine3A::from_rotation_translation(rotation, translation),
+        yfov,
+        aspect_ratio,
+    })
+}
+
+fn punctual_lights(path: &Path, nodes: &[(gltf::Node, Mat4)]) -> Result<Vec<PunctualLight>> {
+    let mut lights = Vec::new();
+    for (node, world_from_node) in nodes {
+        let Some(light) = node.light() else { continue };
+        let name = light
+            .name()
+            .map_or_else(|| format!("light{}", light.index()), str::to_owned);
+        let fail = |message: String| Error::parse(path, format!("light '{name}': {message}"));
+        let (intensity, color) = (light.intensity(), Vec3::from(light.color()));
+        if !(intensity.is_finite() && intensity >= 0.0) {
+            return Err(fail(format!("intensity = {intensity}: expected a finite value >= 0")));
+        }
+        if !(color.is_finite() && color.min_element() >= 0.0) {
+            return Err(fail(format!("color {color} must be finite and >= 0")));
+        }
+        let position = world_from_node.transform_point3(Vec3::ZERO);
+        let direction = world_from_node.transform_vector3(Vec3::NEG_Z).normalize_or_zero();
+        if direction == Vec3::ZERO {
+            return Err(fail("its node's transform collapses the -z axis".into()));
+        }
+        lights.push(match light.kind() {
+            gltf::khr_lights_punctual::Kind::Point => PunctualLight::Point {
+                position,
+                intensity: intensity * color,
+            },
+            gltf::khr_lights_punctual::Kind::Directional => PunctualLight::Directional {
+                direction,
+                irradiance: intensity * color,
+            },
+            gltf::khr_lights_punctual::Kind::Spot {
+                inner_cone_angle,
+                outer_cone_angle,
+            } => {
+                if !(0.0 <= inner_cone_angle
+                    && inner_cone_angle < outer_cone_angle
+                    && outer_cone_angle <= std::f32::consts::FRAC_PI_2)
+                {
+                    return Err(fail(format!(
+                        "cone angles {inner_cone_angle}, {outer_cone_angle}: expected 0 <= inner < outer <= pi/2"
+                    )));
+                }
+                PunctualLight::Spot {
+                    position,
+                    direction,
+                    intensity: intensity * color,
+                    inner_cone: inner_cone_angle,
+                    outer_cone: outer_cone_angle,
+                }
+            }
+        });
+    }
+    Ok(lights)
+}
+
+/// The `"environment"` entry of the scene's or asset's extras.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EnvironmentExtras {
+    color: Option<[f32; 3]>,
+    map: Option<String>,
+    strength: Option<f32>,
+}
+
+fn environment(path: &Path, document: &gltf::Document, scene: &gltf::Scene) -> Result<Option<Environment>> {
+    let entry = |extras: &gltf::json::Extras| -> Result<Option<Value>> {
+        let Some(raw) = extras else { return Ok(None) };
+        let value: Value = serde_json::from_str(raw.get()).map_err(|e| Error::parse(path, format!("extras: {e}")))?;
+        Ok(value.get("environment").cloned())
+    };
+    let Some(value) = entry(scene.extras())?.or(entry(&document.as_json().asset.extras)?) else {
+        return Ok(None);
+    };
+    let fail = |message: String| Error::parse(path, format!("environment: {message}"));
+    let spec: EnvironmentExtras = serde_json::from_value(value).map_err(|e| fail(e.to_string()))?;
+    match (spec.color, spec.map) {
+        (Some(color), None) => {
+            let color = Vec3::from(color);
+            if !(color.is_finite() && color.min_element() >= 0.0) {
+                return Err(fail(format!("color {color} must be finite and >= 0")));
+            }
+            Ok(Some(Environment::Constant(color)))
+        }
+        (None, Some(map)) => {
+            let strength = spec.strength.unwrap_or(1.0);
+            if !(strength.is_finite() && strength >= 0.0) {
+                return Err(fail(format!("strength = {strength}: expected a finite value >= 0")));
+            }
+            let map_path = path.parent().unwrap_or(Path::new(".")).join(map);
+            let (width, height, texels) = read_radiance_map(&map_path)?;
+            Ok(Some(Environment::Map {
+                width,
+                height,
+                texels,
+                strength,
+            }))
+        }
+        _ => Err(fail("expected exactly one of \"color\" and \"map\"".into())),
+    }
+}
+
+/// An equirectangular radiance map: OpenEXR (first RGB(A) layer) or Radiance .hdr.
+fn read_radiance_map(path: &Path) -> Result<(usize, usize, Vec<Vec3>)> {
+    let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let (width, height, texels) = match extension.as_deref() {
+        Some("exr") => {
+            let image = exr::prelude::read_first_rgba_layer_from_file(
+                path,
+                |size, _| (size.width(), vec![Vec3::ZERO; size.area()]),
+                |(width, texels): &mut (usize, Vec<Vec3>), at, (r, g, b, _): (f32, f32, f32, f32)| {
+                    texels[at.y() * *width + at.x()] = Vec3::new(r, g, b);
+                },
+            )
+            .map_err(|e| Error::parse(path, e.to_string()))?;
+            let size = image.layer_data.size;
+            (size.width(), size.height(), image.layer_data.channel_data.pixels.1)
+        }
+        Some("hdr") => {
+            let image = image::open(path)
+                .map_err(|e| Error::parse(path, e.to_string()))?
+                .into_rgb32f();
+            let texels = image.pixels().map(|p| Vec3::from(p.0)).collect();
+            (image.width() as usize, image.height() as usize, texels)
+        }
+        _ => {
+            return Err(Error::parse(
+                path,
+                "unsupported environment map format (expected .exr or .hdr)",
+            ))
+        }
+    };
+    if let Some(i) = texels.iter().position(|t| !(t.is_finite() && t.min_element() >= 0.0)) {
+        return Err(Error::parse(
+            path,
+            format!(
+                "texel ({}, {}) has radiance {}: expected finite values >= 0",
+                i % width,
+                i / width,
+                texels[i]
+            ),
+        ));
+    }
+    Ok((width, height, texels))
+}
+
+fn emits_light(environment: &Environment) -> bool {
+    match environment {
+        Environment::Constant(color) => color.max_element() > 0.0,
+        Environment::Map { texels, strength, .. } => *strength > 0.0 && texels.iter().any(|t| t.max_element() > 0.0),
+    }
+}
+
+fn power(light: PunctualLight) -> Vec3 {
+    match light {
+        PunctualLight::Point { intensity, .. } | PunctualLight::Spot { intensity, .. } => intensity,
+        PunctualLight::Directional { irradiance, .. } => irradiance,
+    }
+}
