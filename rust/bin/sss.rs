@@ -30,6 +30,25 @@ enum Command {
     GenData(GenDataArgs),
     /// Measure inference throughput of both backends on this machine.
     BenchInfer(BenchInferArgs),
+    /// (Re)write the project's glTF scenes (.gltf + .bin) into a folder.
+    Scenes(ScenesArgs),
+}
+
+#[derive(Args)]
+struct ScenesArgs {
+    /// Output folder.
+    #[arg(long, default_value = "scenes")]
+    out: PathBuf,
+}
+
+fn scenes(args: &ScenesArgs) -> Result<()> {
+    for (name, scene) in sss::render::scenes::all()? {
+        let path = args.out.join(format!("{name}.gltf"));
+        scene.write(&path)?;
+        let bytes = std::fs::metadata(path.with_extension("bin")).map_or(0, |m| m.len());
+        println!("{:<24} {:>8.1} KiB of geometry", path.display(), bytes as f64 / 1024.0);
+    }
+    Ok(())
 }
 
 /// A mesh file (.obj, .gltf, .glb) or a procedural shape such as `sphere:r=1`.
@@ -506,6 +525,7 @@ fn main() -> ExitCode {
         Command::Trace(args) => trace(args),
         Command::GenData(args) => gen_data(args),
         Command::BenchInfer(args) => bench_infer(args),
+        Command::Scenes(args) => scenes(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

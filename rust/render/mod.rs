@@ -4,3 +4,4 @@
 pub mod gltf_scene;
 pub mod scene;
 pub mod scene_writer;
+pub mod scenes;

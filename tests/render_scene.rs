@@ -1,0 +1,584 @@
+//! Scenes: the committed scenes against the code that writes them, the writer
+//! against the loader, and the loader against broken files.
+
+use std::path::{Path, PathBuf};
+
+use glam::{Affine3A, Vec3};
+use serde_json::{json, Value};
+use sss::geometry::procedural::Shape;
+use sss::geometry::TriangleMesh;
+use sss::render::gltf_scene::{load, LoadOptions};
+use sss::render::scene::{Environment, PunctualLight, Scene, SubsurfaceMedium, Surface};
+use sss::render::scene_writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
+use sss::render::scenes;
+
+fn temp_dir(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sss-render-scene-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn committed(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(name)
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-6 * b.abs().max(1.0)
+}
+
+#[test]
+fn committed_scenes_are_what_the_code_writes() {
+    let dir = temp_dir("regenerate");
+    for (name, scene) in scenes::all().unwrap() {
+        scene.write(&dir.join(format!("{name}.gltf"))).unwrap();
+        for file in [format!("{name}.gltf"), format!("{name}.bin")] {
+            let fresh = std::fs::read(dir.join(&file)).unwrap();
+            let kept = std::fs::read(committed(&file)).unwrap_or_default();
+            assert!(fresh == kept, "scenes/{file} differs from the code: run `sss scenes`");
+        }
+        assert!(std::fs::metadata(dir.join(format!("{name}.bin"))).unwrap().len() < 1_500_000);
+    }
+    // A second write gives the same bytes.
+    let (name, scene) = scenes::all().unwrap().swap_remove(0);
+    let path = dir.join("again.gltf");
+    scene.write(&path).unwrap();
+    let first = std::fs::read(dir.join(format!("{name}.bin"))).unwrap();
+    assert_eq!(std::fs::read(path.with_extension("bin")).unwrap(), first);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn load_committed(name: &str) -> Scene {
+    load(&committed(&format!("{name}.gltf")), &LoadOptions::default()).unwrap()
+}
+
+fn media(scene: &Scene) -> Vec<SubsurfaceMedium> {
+    let used = scene.objects.iter().map(|o| &scene.materials[o.material].surface);
+    used.filter_map(|s| match s {
+        Surface::Subsurface(m) => Some(*m),
+        _ => None,
+    })
+    .collect()
+}
+
+#[test]
+fn committed_scenes_load() {
+    let default = load_committed("default");
+    let sss = media(&default);
+    assert_eq!(sss.len(), 4);
+    for m in &sss {
+        assert!(close(m.g, 0.9), "g = {}", m.g);
+        assert!(m.albedo.iter().all(|&a| a > 0.8), "{m:?}");
+        assert!(m.sigma_t.iter().all(|&s| (100.0..=300.0).contains(&s)), "{m:?}");
+        assert!((1.33..=1.5).contains(&(m.eta as f32)), "{m:?}");
+    }
+    // Everything but the light rests on the floor, whose top is at y = 0.
+    for object in &default.objects {
+        let (lo, hi) = object.mesh.bounds();
+        match object.name.as_str() {
+            "floor/floor" => assert!(hi.y.abs() < 1e-5, "floor top {}", hi.y),
+            "light/light" => assert!(lo.y > 0.5),
+            name => assert!(lo.y.abs() < 1e-4, "{name} bottom at {}", lo.y),
+        }
+    }
+    assert!(matches!(default.environment, Some(Environment::Constant(c)) if c == Vec3::splat(0.08)));
+    assert_eq!(default.camera.aspect_ratio, Some(4.0 / 3.0));
+    let forward = default.camera.world_from_camera.transform_vector3(Vec3::NEG_Z);
+    assert!((forward.y + 0.5).abs() < 1e-5, "30 degrees down: {forward}");
+
+    let furnace = load_committed("furnace");
+    assert_eq!(furnace.objects.len(), 1);
+    let expected = SubsurfaceMedium {
+        sigma_t: [10.0; 3],
+        albedo: [1.0; 3],
+        g: 0.0,
+        eta: 1.0,
+    };
+    assert_eq!(media(&furnace), [expected]);
+    assert!(matches!(furnace.environment, Some(Environment::Constant(c)) if c == Vec3::ONE));
+    assert!(furnace.punctual_lights.is_empty());
+
+    let sphere = load_committed("sphere");
+    let [m] = media(&sphere)[..] else { panic!() };
+    assert!(m.is_monochrome() && m.sigma_t[0] == 20.0 && m.albedo[0] == 0.95 && m.g == 0.5 && m.eta == 1.33);
+    assert!(matches!(
+        sphere.punctual_lights[..],
+        [PunctualLight::Directional { .. }]
+    ));
+
+    let no_sss = load_committed("no-sss");
+    assert!(media(&no_sss).is_empty());
+    assert!(no_sss
+        .materials
+        .iter()
+        .any(|m| m.surface == Surface::Dielectric { eta: 1.5 }));
+
+    let tiny = load_committed("tiny");
+    assert_eq!(media(&tiny).len(), 1);
+    assert!(tiny.objects.iter().map(|o| o.mesh.indices.len()).sum::<usize>() < 1000);
+}
+
+fn volume_spec() -> VolumeSpec {
+    VolumeSpec {
+        attenuation_color: Vec3::new(0.5, 0.4, 0.3),
+        attenuation_distance: 0.1,
+        multiscatter_color: Vec3::new(0.8, 0.7, 0.6),
+        scatter_anisotropy: 0.2,
+        ior: 1.4,
+    }
+}
+
+const EXACT: SubsurfaceMedium = SubsurfaceMedium {
+    sigma_t: [30.0, 20.0, 10.0],
+    albedo: [0.9, 0.8, 0.7],
+    g: -0.3,
+    eta: 1.2,
+};
+
+/// Two SSS spheres (materials 0: volume, 1: extras) under an area light
+/// (material 2), with a camera.
+fn base_scene() -> SceneBuilder {
+    let mut scene = SceneBuilder::new();
+    let volume = scene.material(
+        "jelly",
+        &MaterialSpec {
+            surface: SurfaceSpec::Volume(volume_spec()),
+            emission: Vec3::ZERO,
+        },
+    );
+    let exact = scene.material(
+        "exact",
+        &MaterialSpec {
+            surface: SurfaceSpec::Medium(EXACT),
+            emission: Vec3::ZERO,
+        },
+    );
+    let light = scene.material("light", &MaterialSpec::emitter(Vec3::splat(5.0)));
+    let ball = Shape::Sphere { radius: 0.5 }.mesh(3).unwrap();
+    scene.object("ball", &ball, volume, Affine3A::IDENTITY);
+    scene.object("exact", &ball, exact, Affine3A::from_translation(Vec3::X * 1.5));
+    let panel = Shape::Slab {
+        thickness: 0.01,
+        half_width: 1.0,
+    }
+    .mesh(1)
+    .unwrap();
+    scene.object("panel", &panel, light, Affine3A::from_translation(Vec3::Y * 3.0));
+    scene.camera(Vec3::new(0.0, 1.0, 4.0), Vec3::ZERO, Vec3::Y, 45.0, 1.5);
+    scene
+}
+
+#[test]
+fn written_scenes_load_back() {
+    let dir = temp_dir("round-trip");
+    let mut scene = base_scene();
+    let glass = scene.material(
+        "glass",
+        &MaterialSpec {
+            surface: SurfaceSpec::Dielectric { ior: 1.7 },
+            emission: Vec3::ZERO,
+        },
+    );
+    let cube = Shape::RoundedBox {
+        half_extents: Vec3::new(0.2, 0.3, 0.4),
+        radius: 0.05,
+    }
+    .mesh(2)
+    .unwrap();
+    let mirrored = Affine3A::from_scale(Vec3::new(-1.0, 2.0, 1.0)) * Affine3A::from_translation(Vec3::Z);
+    scene.object("cube", &cube, glass, mirrored);
+    let red = scene.material(
+        "red",
+        &MaterialSpec {
+            surface: SurfaceSpec::Diffuse {
+                color: Vec3::new(0.7, 0.1, 0.1),
+            },
+            emission: Vec3::new(0.2, 0.0, 0.0),
+        },
+    );
+    scene.object("red", &cube, red, Affine3A::from_translation(Vec3::NEG_X));
+    scene.environment_constant(Vec3::new(0.1, 0.2, 0.3));
+    scene.point_light("bulb", Vec3::new(1.0, 2.0, 3.0), Vec3::new(1.0, 0.5, 0.25), 4.0);
+    scene.spot_light("spot", Vec3::Y, Vec3::NEG_Y, Vec3::ONE, 3.0, 0.2, 0.5);
+    scene.directional_light("sun", Vec3::new(1.0, -1.0, 0.0), Vec3::ONE, 2.0);
+    let path = dir.join("round trip.gltf");
+    scene.write(&path).unwrap();
+    let loaded = load(&path, &LoadOptions::default()).unwrap();
+
+    let names: Vec<&str> = loaded.materials.iter().map(|m| m.name.as_str()).collect();
+    assert_eq!(names, ["jelly", "exact", "light", "glass", "red"]);
+    let Surface::Subsurface(jelly) = loaded.materials[0].surface else {
+        panic!("{:?}", loaded.materials[0])
+    };
+    let v = volume_spec();
+    for c in 0..3 {
+        let sigma_t = -f64::from(v.attenuation_color[c]).ln() / 0.1;
+        assert!(close(jelly.sigma_t[c], sigma_t), "{jelly:?}");
+        let a = f64::from(v.multiscatter_color[c]);
+        let s = 4.09712 + 4.20863 * a - (9.59217 + 41.6808 * a + 17.7126 * a * a).sqrt();
+        assert!(close(jelly.albedo[c], 1.0 - s * s), "{jelly:?}");
+    }
+    assert!(close(jelly.g, 0.2) && close(jelly.eta, 1.4));
+    assert_eq!(loaded.materials[1].surface, Surface::Subsurface(EXACT));
+    assert_eq!(loaded.materials[2].emission, Vec3::splat(5.0));
+    assert_eq!(loaded.materials[3].surface, Surface::Dielectric { eta: 1.7 });
+    assert_eq!(
+        loaded.materials[4].surface,
+        Surface::Diffuse {
+            albedo: Vec3::new(0.7, 0.1, 0.1)
+        }
+    );
+    assert_eq!(loaded.materials[4].emission, Vec3::new(0.2, 0.0, 0.0));
+
+    let objects: Vec<(&str, usize, usize)> = loaded
+        .objects
+        .iter()
+        .map(|o| (o.name.as_str(), o.mesh.indices.len(), o.material))
+        .collect();
+    let ball = Shape::Sphere { radius: 0.5 }.mesh(3).unwrap().indices.len();
+    let cubes = cube.indices.len();
+    assert_eq!(
+        objects,
+        [
+            ("ball/ball", ball, 0),
+            ("exact/exact", ball, 1),
+            ("panel/panel", 2 * 6, 2),
+            ("cube/cube", cubes, 3),
+            ("red/red", cubes, 4)
+        ]
+    );
+    // The mirrored cube is still closed and wound outward.
+    let mirrored_cube = &loaded.objects[3].mesh;
+    assert!(mirrored_cube.topology().is_closed());
+    let (lo, hi) = mirrored_cube.bounds();
+    assert!((lo - Vec3::new(-0.2, -0.6, 0.6)).abs().max_element() < 1e-5, "{lo}");
+    assert!((hi - Vec3::new(0.2, 0.6, 1.4)).abs().max_element() < 1e-5, "{hi}");
+    let centre = (lo + hi) / 2.0;
+    for f in 0..mirrored_cube.indices.len() {
+        assert!(mirrored_cube.face_normal(f).dot(mirrored_cube.triangle(f)[0] - centre) > 0.0);
+    }
+
+    let camera = loaded.camera;
+    assert!(close(f64::from(camera.yfov), 45f64.to_radians()));
+    assert_eq!(camera.aspect_ratio, Some(1.5));
+    let eye = camera.world_from_camera.transform_point3(Vec3::ZERO);
+    let forward = camera.world_from_camera.transform_vector3(Vec3::NEG_Z);
+    let up = camera.world_from_camera.transform_vector3(Vec3::Y);
+    assert!((eye - Vec3::new(0.0, 1.0, 4.0)).length() < 1e-5);
+    assert!((forward - -Vec3::new(0.0, 1.0, 4.0).normalize()).length() < 1e-5);
+    assert!(up.y > 0.9 && up.dot(forward).abs() < 1e-5);
+
+    assert!(matches!(loaded.environment, Some(Environment::Constant(c)) if c == Vec3::new(0.1, 0.2, 0.3)));
+    let [PunctualLight::Point { position, intensity }, PunctualLight::Spot {
+        position: spot_position,
+        direction: spot_direction,
+        intensity: spot_intensity,
+        inner_cone,
+        outer_cone,
+    }, PunctualLight::Directional { direction, irradiance }] = loaded.punctual_lights[..]
+    else {
+        panic!("{:?}", loaded.punctual_lights)
+    };
+    assert_eq!(
+        (position, intensity),
+        (Vec3::new(1.0, 2.0, 3.0), Vec3::new(4.0, 2.0, 1.0))
+    );
+    assert!((spot_position - Vec3::Y).length() < 1e-6 && (spot_direction - Vec3::NEG_Y).length() < 1e-6);
+    assert_eq!((spot_intensity, inner_cone, outer_cone), (Vec3::splat(3.0), 0.2, 0.5));
+    assert!((direction - Vec3::new(1.0, -1.0, 0.0).normalize()).length() < 1e-6);
+    assert_eq!(irradiance, Vec3::splat(2.0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The base scene written to a fresh folder as `name.gltf`, its JSON changed by `edit`.
+fn edited(name: &str, edit: impl FnOnce(&mut Value)) -> PathBuf {
+    let path = temp_dir(name).join(format!("{name}.gltf"));
+    base_scene().write(&path).unwrap();
+    let mut json: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    edit(&mut json);
+    std::fs::write(&path, serde_json::to_vec(&json).unwrap()).unwrap();
+    path
+}
+
+/// Loads `path`, expecting an error that names the file and contains every `needle`.
+fn assert_fails(path: &Path, options: &LoadOptions, needles: &[&str]) {
+    let message = match load(path, options) {
+        Ok(_) => panic!("{} loaded", path.display()),
+        Err(e) => e.to_string(),
+    };
+    assert!(message.contains(&path.display().to_string()), "{message}");
+    for needle in needles {
+        assert!(message.contains(needle), "expected '{needle}' in: {message}");
+    }
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+fn refuses(name: &str, edit: impl FnOnce(&mut Value), needles: &[&str]) {
+    assert_fails(&edited(name, edit), &LoadOptions::default(), needles);
+}
+
+#[test]
+fn the_base_scene_loads() {
+    let path = edited("base", |_| {});
+    let scene = load(&path, &LoadOptions::default()).unwrap();
+    assert_eq!(media(&scene).len(), 2);
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn broken_files_are_refused() {
+    let path = edited("malformed", |_| {});
+    std::fs::write(&path, "{ \"asset\": ").unwrap();
+    assert_fails(&path, &LoadOptions::default(), &["EOF"]);
+
+    let path = edited("missing-bin", |_| {});
+    std::fs::remove_file(path.with_extension("bin")).unwrap();
+    assert_fails(&path, &LoadOptions::default(), &["buffer 'missing-bin.bin'"]);
+
+    let path = edited("short-bin", |_| {});
+    std::fs::write(path.with_extension("bin"), [0u8; 64]).unwrap();
+    assert_fails(&path, &LoadOptions::default(), &["buffer 'short-bin.bin'", "64 bytes"]);
+
+    refuses(
+        "lines",
+        |j| j["meshes"][0]["primitives"][0]["mode"] = json!(1),
+        &["mesh 'ball'", "triangle"],
+    );
+}
+
+#[test]
+fn cameras_are_required_and_perspective() {
+    let no_camera = |j: &mut Value| {
+        j.as_object_mut().unwrap().remove("cameras");
+        for node in j["nodes"].as_array_mut().unwrap() {
+            node.as_object_mut().unwrap().remove("camera");
+        }
+    };
+    refuses("no-camera", no_camera, &["no camera"]);
+    let orthographic = |j: &mut Value| {
+        j["cameras"][0] = json!({ "type": "orthographic",
+            "orthographic": { "xmag": 1.0, "ymag": 1.0, "znear": 0.1, "zfar": 10.0 } })
+    };
+    refuses("orthographic", orthographic, &["orthographic"]);
+}
+
+#[test]
+fn out_of_range_media_are_refused() {
+    let volume = |j: &mut Value| j["materials"][0]["extensions"].clone();
+    refuses(
+        "albedo",
+        |j| j["materials"][1]["extras"]["albedo"] = json!(1.5),
+        &["'exact'", "albedo = 1.5"],
+    );
+    refuses(
+        "g",
+        |j| j["materials"][0]["extensions"]["KHR_materials_volume_scatter"]["scatterAnisotropy"] = json!(1.0),
+        &["'jelly'", "g = 1"],
+    );
+    refuses(
+        "g-extras",
+        |j| j["materials"][1]["extras"]["g"] = json!(1.0),
+        &["'exact'", "g = 1"],
+    );
+    refuses(
+        "distance",
+        |j| j["materials"][0]["extensions"]["KHR_materials_volume"]["attenuationDistance"] = json!(-0.5),
+        &["'jelly'", "attenuationDistance = -0.5"],
+    );
+    refuses(
+        "no-distance",
+        |j| {
+            let v = &mut j["materials"][0]["extensions"]["KHR_materials_volume"];
+            v.as_object_mut().unwrap().remove("attenuationDistance");
+        },
+        &["'jelly'", "attenuationDistance = inf"],
+    );
+    refuses(
+        "white",
+        |j| j["materials"][0]["extensions"]["KHR_materials_volume"]["attenuationColor"] = json!([1.0, 0.5, 0.5]),
+        &["'jelly'", "attenuationColor"],
+    );
+    refuses(
+        "eta",
+        |j| j["materials"][0]["extensions"]["KHR_materials_ior"]["ior"] = json!(0.5),
+        &["'jelly'", "eta = 0.5"],
+    );
+    refuses(
+        "eta-extras",
+        |j| j["materials"][1]["extras"]["eta"] = json!(5.0),
+        &["'exact'", "eta = 5"],
+    );
+    refuses(
+        "sigma",
+        |j| j["materials"][1]["extras"]["sigma_t"] = json!("dense"),
+        &["'exact'", "extras"],
+    );
+    refuses(
+        "colour",
+        |j| j["materials"][2]["pbrMetallicRoughness"]["baseColorFactor"] = json!([1.5, 0.0, 0.0, 1.0]),
+        &["'light'", "baseColorFactor"],
+    );
+    // The volume alone (no scatter extension) is clear glass, not a medium.
+    let glass = edited("glass", |j| {
+        let mut extensions = volume(j);
+        extensions
+            .as_object_mut()
+            .unwrap()
+            .remove("KHR_materials_volume_scatter");
+        j["materials"][0]["extensions"] = extensions;
+    });
+    let scene = load(&glass, &LoadOptions::default()).unwrap();
+    assert_eq!(scene.materials[0].surface, Surface::Dielectric { eta: 1.4 });
+    std::fs::remove_dir_all(glass.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_scene_must_emit_light() {
+    refuses(
+        "dark",
+        |j| j["materials"][2].as_object_mut().unwrap().retain(|k, _| k == "name"),
+        &["nothing emits light"],
+    );
+    let negative = |j: &mut Value| j["materials"][2]["emissiveFactor"] = json!([-1.0, 0.0, 0.0]);
+    refuses("negative-emission", negative, &["'light'", "emission"]);
+}
+
+/// Writes a base scene with `mesh` added under the SSS material 0.
+fn with_mesh(name: &str, mesh: &TriangleMesh) -> PathBuf {
+    let mut scene = base_scene();
+    let path = temp_dir(name).join(format!("{name}.gltf"));
+    let material = scene.material(
+        "wax",
+        &MaterialSpec {
+            surface: SurfaceSpec::Medium(EXACT),
+            emission: Vec3::ZERO,
+        },
+    );
+    scene.object("extra", mesh, material, Affine3A::from_translation(Vec3::NEG_X * 2.0));
+    scene.write(&path).unwrap();
+    path
+}
+
+#[test]
+fn sss_meshes_must_be_closed_and_are_wound_outward() {
+    let ball = Shape::Sphere { radius: 0.5 }.mesh(2).unwrap();
+    let open = TriangleMesh::new("open", ball.positions.clone(), ball.indices[2..].to_vec(), None).unwrap();
+    let boundary = open.topology().boundary_edges;
+    assert_eq!(boundary, 4);
+    let path = with_mesh("open", &open);
+    let lenient = LoadOptions { allow_open_sss: true };
+    let scene = load(&path, &lenient).unwrap();
+    assert_eq!(scene.objects[3].mesh.indices.len(), open.indices.len());
+    assert_fails(
+        &path,
+        &LoadOptions::default(),
+        &[
+            "mesh 'extra/extra'",
+            "material 'wax' (subsurface)",
+            "not closed: 4 boundary edges",
+        ],
+    );
+
+    let inward: Vec<[u32; 3]> = ball.indices.iter().map(|&[a, b, c]| [a, c, b]).collect();
+    let inside_out = TriangleMesh::new("inward", ball.positions.clone(), inward, None).unwrap();
+    let path = with_mesh("inward", &inside_out);
+    let scene = load(&path, &LoadOptions::default()).unwrap();
+    let mesh = &scene.objects[3].mesh;
+    let centre = Vec3::NEG_X * 2.0;
+    for f in 0..mesh.indices.len() {
+        assert!(mesh.face_normal(f).dot(mesh.triangle(f)[0] - centre) > 0.0);
+    }
+    let v = mesh.indices[0][0] as usize;
+    assert!(mesh.normals[v].dot(mesh.positions[v] - centre) > 0.0);
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+
+    // A closed surface around no volume: one triangle, front and back.
+    let flat = TriangleMesh::new(
+        "flat",
+        vec![Vec3::ZERO, Vec3::X, Vec3::Y],
+        vec![[0, 1, 2], [0, 2, 1]],
+        None,
+    )
+    .unwrap();
+    assert!(flat.topology().is_closed());
+    assert_fails(
+        &with_mesh("flat", &flat),
+        &LoadOptions::default(),
+        &["'extra/extra'", "no volume"],
+    );
+}
+
+#[test]
+fn degenerate_only_meshes_are_refused() {
+    let path = edited("degenerate", |_| {});
+    let json: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    // Point every index of the ball at vertex 0.
+    let view = &json["bufferViews"][json["accessors"][2]["bufferView"].as_u64().unwrap() as usize];
+    let offset = view["byteOffset"].as_u64().unwrap() as usize;
+    let length = view["byteLength"].as_u64().unwrap() as usize;
+    let mut bin = std::fs::read(path.with_extension("bin")).unwrap();
+    bin[offset..offset + length].fill(0);
+    std::fs::write(path.with_extension("bin"), bin).unwrap();
+    assert_fails(
+        &path,
+        &LoadOptions::default(),
+        &["ball/ball", "no non-degenerate triangles"],
+    );
+}
+
+#[test]
+fn environment_maps() {
+    let dir = temp_dir("maps");
+    let mut scene = base_scene();
+    scene.environment_constant(Vec3::ONE);
+    let path = dir.join("maps.gltf");
+    scene.write(&path).unwrap();
+    let with_map = |map: Value| {
+        let mut json: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        json["scenes"][0]["extras"]["environment"] = map;
+        std::fs::write(&path, serde_json::to_vec(&json).unwrap()).unwrap();
+        load(&path, &LoadOptions::default())
+    };
+    let texel = |x: usize, y: usize| Vec3::new(x as f32, y as f32, 0.5);
+    exr::prelude::write_rgb_file(dir.join("sky.exr"), 4, 2, |x, y| {
+        let t = texel(x, y);
+        (t.x, t.y, t.z)
+    })
+    .unwrap();
+    image::Rgb32FImage::from_fn(4, 2, |x, y| image::Rgb(texel(x as usize, y as usize).to_array()))
+        .save(dir.join("sky.hdr"))
+        .unwrap();
+    for file in ["sky.exr", "sky.hdr"] {
+        let scene = with_map(json!({ "map": file, "strength": 2.0 })).unwrap();
+        let Some(Environment::Map {
+            width,
+            height,
+            texels,
+            strength,
+        }) = scene.environment
+        else {
+            panic!("{file}: {:?}", scene.environment)
+        };
+        assert_eq!((width, height, strength), (4, 2, 2.0));
+        assert_eq!(texels[4 + 3], texel(3, 1), "{file}");
+    }
+    exr::prelude::write_rgb_file(dir.join("bad.exr"), 2, 2, |x, _| (-(x as f32), 0.0, 0.0)).unwrap();
+    let message = with_map(json!({ "map": "bad.exr" })).err().unwrap().to_string();
+    assert!(
+        message.contains("bad.exr") && message.contains("texel (1, 0)"),
+        "{message}"
+    );
+    let message = with_map(json!({ "map": "none.exr" })).err().unwrap().to_string();
+    assert!(message.contains("none.exr"), "{message}");
+    let message = with_map(json!({ "color": [1, 1, 1], "map": "sky.exr" }))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        message.contains("maps.gltf") && message.contains("exactly one"),
+        "{message}"
+    );
+    let message = with_map(json!({ "color": [-1, 1, 1] })).err().unwrap().to_string();
+    assert!(message.contains("maps.gltf") && message.contains("color"), "{message}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
