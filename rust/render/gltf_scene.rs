@@ -555,3 +555,18 @@ fn power(light: PunctualLight) -> Vec3 {
         PunctualLight::Directional { irradiance, .. } => irradiance,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn multiscatter_inversion_spans_zero_to_one_and_increases() {
+        assert!(albedo_from_multiscatter(0.0).abs() < 1e-5);
+        assert!((albedo_from_multiscatter(1.0) - 1.0).abs() < 1e-4);
+        let albedos: Vec<f64> = (0..=100).map(|i| albedo_from_multiscatter(i as f64 / 100.0)).collect();
+        assert!(albedos.windows(2).all(|w| w[0] <= w[1]));
+        // Multiple scattering darkens: the single-scattering albedo is the brighter one.
+        assert!(albedos.iter().enumerate().all(|(i, &a)| a >= i as f64 / 100.0 - 1e-4));
+    }
+}
