@@ -49,6 +49,9 @@ struct Cli {
     /// Accept open meshes with a subsurface material (with a warning).
     #[arg(long)]
     allow_open: bool,
+    /// Print the statistics as one JSON object instead of the summary line.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -134,11 +137,36 @@ fn run(cli: Cli) -> Result<()> {
     let png = out.with_extension("png");
     film.write_exr(&exr)?;
     film.write_png(&png)?;
-    println!(
-        "{} {width}x{height} --sss {method} -> {} (+ .png)\n{}",
-        cli.scene.display(),
-        exr.display(),
-        stats.summary()
-    );
+    if cli.json {
+        let seconds = |d: Duration| d.as_secs_f64();
+        let json = serde_json::json!({
+            "scene": cli.scene,
+            "method": method.name(),
+            "backend": stats.backend,
+            "width": width,
+            "height": height,
+            "spp": stats.spp,
+            "threads": threads,
+            "seconds": seconds(stats.wall),
+            "setup_seconds": seconds(stats.setup),
+            "samples_per_second": stats.pixel_samples as f64 / seconds(stats.wall),
+            "inference_seconds": seconds(stats.sss.inference),
+            "projection_seconds": seconds(stats.sss.projection),
+            "walk_seconds": seconds(stats.sss.walks),
+            "bssrdf_queries": stats.sss.queries,
+            "projection_misses": stats.sss.projection_misses,
+            "walk_failures": stats.sss.walk_failures,
+            "non_finite": stats.sss.non_finite,
+            "exr": exr,
+        });
+        println!("{json}");
+    } else {
+        println!(
+            "{} {width}x{height} --sss {method} -> {} (+ .png)\n{}",
+            cli.scene.display(),
+            exr.display(),
+            stats.summary()
+        );
+    }
     Ok(())
 }

@@ -1,0 +1,104 @@
+"""Samples/s of a scene per subsurface method and per inference backend.
+
+    python bench/render_methods.py [--scene scenes/default.gltf] [--spp 16] [--res 320 240]
+
+Runs the release `render` binary once per (method, backend) at equal spp,
+one after another on an otherwise idle machine, and writes
+bench/results/render_methods.json plus a markdown table on stdout (the
+README's table). Speed-ups are ratios measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RUNS = [
+    ("learned", "native"),
+    ("learned", "onnx"),
+    ("volpath", "native"),
+    ("volpath-diffuse", "native"),
+    ("volpath-poly", "native"),
+]
+
+
+def render_binary() -> Path:
+    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    binary = target / "release" / "render"
+    if not binary.exists():
+        subprocess.run(["cargo", "build", "--release", "--bin", "render"], cwd=ROOT, check=True)
+    return binary
+
+
+def run(binary: Path, scene: str, method: str, backend: str, args: argparse.Namespace, out: Path) -> dict:
+    command = [
+        str(binary),
+        scene,
+        "--sss",
+        method,
+        "--backend",
+        backend,
+        "--spp",
+        str(args.spp),
+        "--res",
+        *map(str, args.res),
+        "--seed",
+        "1",
+        "--json",
+        "--out",
+        str(out / f"{method}-{backend}.exr"),
+    ]
+    if args.threads:
+        command += ["--threads", str(args.threads)]
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    if result.returncode != 0:
+        sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scene", default="scenes/default.gltf")
+    parser.add_argument("--spp", type=int, default=16)
+    parser.add_argument("--res", type=int, nargs=2, default=[320, 240])
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "bench-render")
+    parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "render_methods.json")
+    args = parser.parse_args()
+
+    binary = render_binary()
+    rows = [run(binary, args.scene, method, backend, args, args.out) for method, backend in RUNS]
+    volpath = next(r for r in rows if r["method"] == "volpath")
+    for r in rows:
+        r["speedup_vs_volpath"] = volpath["seconds"] / r["seconds"]
+
+    record = {
+        "command": "python bench/render_methods.py " + " ".join(sys.argv[1:]),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "runs": rows,
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.json.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(args.json)
+
+    print(f"| method | backend | render s | setup s | samples/s | inference | projection | walks | speed-up vs volpath |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        share = lambda key: f"{100 * r[key] / r['seconds']:.0f}%"
+        backend = r["backend"] or "-"
+        print(
+            f"| {r['method']} | {backend} | {r['seconds']:.2f} | {r['setup_seconds']:.2f} | "
+            f"{r['samples_per_second']:,.0f} | {share('inference_seconds')} | {share('projection_seconds')} | "
+            f"{share('walk_seconds')} | {r['speedup_vs_volpath']:.2f}x |"
+        )
+
+
+if __name__ == "__main__":
+    main()
