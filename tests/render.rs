@@ -130,12 +130,18 @@ fn methods_agree_on_a_sphere() {
     for &(method, mean, se) in &results {
         let combined = (se * se + reference_se * reference_se).sqrt();
         let relative = (mean - reference) / reference;
-        eprintln!("{method} vs volpath: relative error {relative:+.4} ({:.1} combined SE)", (mean - reference) / combined);
+        eprintln!(
+            "{method} vs volpath: relative error {relative:+.4} ({:.1} combined SE)",
+            (mean - reference) / combined
+        );
         if method == Method::Learned {
             // Reported; the bound only catches a broken pipeline.
             assert!(relative.abs() < 0.25, "learned vs volpath: {relative}");
         } else {
-            assert!((mean - reference).abs() <= 4.0 * combined, "{method}: {mean} vs {reference} +- {combined}");
+            assert!(
+                (mean - reference).abs() <= 4.0 * combined,
+                "{method}: {mean} vs {reference} +- {combined}"
+            );
         }
     }
 }
@@ -159,8 +165,14 @@ fn deterministic_across_thread_counts() {
                 pool.install(|| render(&scene, options(method, 4, 16)).0)
             })
             .collect();
-        assert!(images[0] == images[1], "{method}: images differ between 1 and 2 threads");
-        assert!(images[0].iter().any(|p| p.x != p.z), "{method}: chromatic medium rendered grey");
+        assert!(
+            images[0] == images[1],
+            "{method}: images differ between 1 and 2 threads"
+        );
+        assert!(
+            images[0].iter().any(|p| p.x != p.z),
+            "{method}: chromatic medium rendered grey"
+        );
     }
 }
 
@@ -181,9 +193,13 @@ fn no_subsurface_loads_no_model() {
     let mut o = options(Method::Learned, 2, 8);
     o.model = PathBuf::from("/nonexistent/model");
     o.backend = BackendChoice::Onnx;
-    let err = Renderer::new(&scene, o.clone()).err().expect("an SSS scene needs the model");
+    let err = Renderer::new(&scene, o.clone())
+        .err()
+        .expect("an SSS scene needs the model");
     assert!(err.to_string().contains("/nonexistent/model"), "{err}");
-    scene.materials[0].surface = Surface::Diffuse { albedo: Vec3::splat(0.5) };
+    scene.materials[0].surface = Surface::Diffuse {
+        albedo: Vec3::splat(0.5),
+    };
     let mut renderer = Renderer::new(&scene, o).unwrap();
     let (film, stats) = renderer.render().unwrap();
     assert_eq!(stats.backend, None);

@@ -12,7 +12,11 @@ use sss::render::{Method, RenderOptions, Renderer};
 use sss::{Error, Result};
 
 #[derive(Parser)]
-#[command(name = "render", version, about = "Render a glTF scene with learned or reference subsurface scattering")]
+#[command(
+    name = "render",
+    version,
+    about = "Render a glTF scene with learned or reference subsurface scattering"
+)]
 struct Cli {
     /// Scene file (.gltf or .glb).
     #[arg(default_value = "scenes/default.gltf")]
@@ -80,7 +84,9 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads = cli
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
@@ -97,11 +103,17 @@ fn run(cli: Cli) -> Result<()> {
         None => (width as f32 / scene.camera.aspect_ratio.unwrap_or(4.0 / 3.0)).round() as u32,
     };
     if width == 0 || height == 0 || width.checked_mul(height).is_none_or(|p| p > 1 << 26) {
-        return Err(Error::Other(format!("--res {width} {height}: expected 1..8192 pixels a side")));
+        return Err(Error::Other(format!(
+            "--res {width} {height}: expected 1..8192 pixels a side"
+        )));
     }
     let time_budget = match cli.time_budget {
         Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => return Err(Error::Other(format!("--time-budget {s}: expected a positive number of seconds"))),
+        Some(s) => {
+            return Err(Error::Other(format!(
+                "--time-budget {s}: expected a positive number of seconds"
+            )))
+        }
         None => None,
     };
     let method = match cli.sss {

@@ -80,7 +80,12 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<Vec3>)> {
     use exr::prelude::*;
     let image = read_first_rgba_layer_from_file(
         path,
-        |resolution, _| (resolution.width(), vec![Vec3::ZERO; resolution.width() * resolution.height()]),
+        |resolution, _| {
+            (
+                resolution.width(),
+                vec![Vec3::ZERO; resolution.width() * resolution.height()],
+            )
+        },
         |(width, pixels): &mut (usize, Vec<Vec3>), position, (r, g, b, _): (f32, f32, f32, f32)| {
             pixels[position.y() * *width + position.x()] = Vec3::new(r, g, b);
         },
@@ -93,7 +98,11 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<Vec3>)> {
 
 /// The sRGB transfer function on [0, 1] (values outside are clamped).
 pub fn srgb_encode(linear: f32) -> f32 {
-    let c = if linear.is_finite() { linear.clamp(0.0, 1.0) } else { 0.0 };
+    let c = if linear.is_finite() {
+        linear.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     if c <= 0.003_130_8 {
         12.92 * c
     } else {

@@ -270,7 +270,9 @@ impl<'a> Renderer<'a> {
 
 /// SplitMix64's finaliser over (seed, pixel, sample): one stream per path.
 fn path_rng(seed: u64, pixel: u32, sample: u32) -> Pcg64Mcg {
-    let mut z = seed ^ u64::from(pixel).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ u64::from(sample).wrapping_mul(0xd1b5_4a32_d192_ed03);
+    let mut z = seed
+        ^ u64::from(pixel).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        ^ u64::from(sample).wrapping_mul(0xd1b5_4a32_d192_ed03);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     Pcg64Mcg::seed_from_u64(z ^ (z >> 31))
@@ -305,9 +307,9 @@ impl Tracer<'_> {
         let Some(hit) = self.geometry.intersect(p.origin, p.direction, f32::INFINITY) else {
             let emitted = self.lights.environment_radiance(p.direction);
             if emitted != Vec3::ZERO {
-                let weight = p
-                    .previous
-                    .map_or(1.0, |(_, pdf)| power_heuristic(pdf, self.lights.environment_pdf(p.direction)));
+                let weight = p.previous.map_or(1.0, |(_, pdf)| {
+                    power_heuristic(pdf, self.lights.environment_pdf(p.direction))
+                });
                 p.radiance += p.throughput * emitted * weight;
             }
             return Step::Done;
@@ -430,7 +432,10 @@ impl Tracer<'_> {
     /// Turns a path entering a subsurface object into its queries: one per
     /// channel at a chromatic medium's first interaction, else one.
     fn split(&self, mut path: Path, entry: &Entry, entering: &mut Vec<Path>, queries: &mut Vec<Query>) {
-        let object = self.subsurface.object(entry.object).expect("SSS entries are SSS objects");
+        let object = self
+            .subsurface
+            .object(entry.object)
+            .expect("SSS entries are SSS objects");
         let query = |rng: Pcg64Mcg, channel: usize| Query {
             object: entry.object,
             face: entry.face,

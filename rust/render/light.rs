@@ -39,7 +39,10 @@ pub struct LightSample {
 
 enum Light {
     /// A triangle emitting `radiance` from its front.
-    Triangle { vertices: [Vec3; 3], radiance: Vec3 },
+    Triangle {
+        vertices: [Vec3; 3],
+        radiance: Vec3,
+    },
     Environment,
     Punctual(PunctualLight),
 }
@@ -205,7 +208,9 @@ impl Lights {
                     outer_cone,
                     ..
                 } => 2.0 * PI * luminance(intensity) * (1.0 - 0.5 * (inner_cone.cos() + outer_cone.cos())),
-                PunctualLight::Directional { irradiance, .. } => PI * scene_radius * scene_radius * luminance(irradiance),
+                PunctualLight::Directional { irradiance, .. } => {
+                    PI * scene_radius * scene_radius * luminance(irradiance)
+                }
             });
             lights.push(Light::Punctual(light));
         }

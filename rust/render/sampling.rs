@@ -168,9 +168,7 @@ impl Distribution2D {
         let column = ((p.x * self.width as f32) as usize).min(self.width - 1);
         let row = ((p.y * self.height as f32) as usize).min(self.height - 1);
         match &self.rows[row] {
-            Some(conditional) => {
-                self.marginal.pmf(row) * conditional.pmf(column) * (self.width * self.height) as f32
-            }
+            Some(conditional) => self.marginal.pmf(row) * conditional.pmf(column) * (self.width * self.height) as f32,
             None => 0.0,
         }
     }

@@ -42,7 +42,7 @@ pub fn default() -> Result<SceneBuilder> {
     let bars = [
         (
             "soap-amber",
-            soap(Vec3::new(0.3, 0.25, 0.2), 0.01, Vec3::new(0.9, 0.6, 0.4), 1.4),
+            soap(Vec3::new(0.3, 0.25, 0.2), 0.0005, Vec3::new(0.97, 0.8, 0.6), 1.4),
             Vec3::new(0.09, 0.045, 0.06),
             0.03,
             Vec3::new(-0.2, 0.0, 0.02),
@@ -50,7 +50,7 @@ pub fn default() -> Result<SceneBuilder> {
         ),
         (
             "soap-blue",
-            soap(Vec3::new(0.25, 0.22, 0.2), 0.008, Vec3::new(0.5, 0.8, 0.9), 1.5),
+            soap(Vec3::new(0.25, 0.22, 0.2), 0.0004, Vec3::new(0.7, 0.92, 0.98), 1.5),
             Vec3::new(0.08, 0.04, 0.055),
             0.025,
             Vec3::new(0.02, 0.0, -0.12),
@@ -58,7 +58,7 @@ pub fn default() -> Result<SceneBuilder> {
         ),
         (
             "soap-green",
-            soap(Vec3::new(0.28, 0.24, 0.3), 0.01, Vec3::new(0.6, 0.85, 0.55), 1.33),
+            soap(Vec3::new(0.28, 0.24, 0.3), 0.0005, Vec3::new(0.8, 0.97, 0.75), 1.33),
             Vec3::new(0.07, 0.035, 0.05),
             0.03,
             Vec3::new(0.2, 0.0, 0.05),
@@ -72,7 +72,7 @@ pub fn default() -> Result<SceneBuilder> {
     }
     let milk = scene.material(
         "milk",
-        &soap(Vec3::new(0.22, 0.22, 0.25), 0.007, Vec3::new(0.95, 0.85, 0.8), 1.45),
+        &soap(Vec3::new(0.22, 0.22, 0.25), 0.0004, Vec3::new(0.99, 0.97, 0.93), 1.45),
     );
     let (major, minor) = (0.07, 0.03);
     let torus = Shape::Torus { major, minor }.mesh(6)?;

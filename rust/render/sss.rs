@@ -196,11 +196,15 @@ impl Subsurface {
                 objects.push(None);
                 continue;
             };
-            let context = |e: Error| Error::Other(format!("{}: material '{}': {e}", scene.source.display(), material.name));
+            let context =
+                |e: Error| Error::Other(format!("{}: material '{}': {e}", scene.source.display(), material.name));
             let count = if medium.is_monochrome() { 1 } else { 3 };
             let clamped_g = medium.g.clamp(G_RANGE.0, G_RANGE.1);
             let clamped_eta = medium.eta.clamp(ETA_RANGE.0, ETA_RANGE.1);
-            if method == Method::Learned && (clamped_g != medium.g || clamped_eta != medium.eta) && !warned[object.material] {
+            if method == Method::Learned
+                && (clamped_g != medium.g || clamped_eta != medium.eta)
+                && !warned[object.material]
+            {
                 warned[object.material] = true;
                 eprintln!(
                     "warning: material '{}': g = {}, eta = {} outside the model's training range \
@@ -292,11 +296,21 @@ impl Subsurface {
         let (object, channel) = self.channel(q);
         let point = q.point.as_dvec3() + channel.sigma_n * (*frame * local);
         let gradient = *frame * poly.gradient(local);
-        let hit = project(&object.bvh, point.as_vec3(), gradient.as_vec3(), object.projection_range)?;
+        let hit = project(
+            &object.bvh,
+            point.as_vec3(),
+            gradient.as_vec3(),
+            object.projection_range,
+        )?;
         Some((hit.point, object.mesh.face_normal(hit.face as usize)))
     }
 
-    fn resolve_learned(&self, queries: &mut [Query], model: &mut dyn BssrdfModel, stats: &mut SssStats) -> Result<Vec<Exit>> {
+    fn resolve_learned(
+        &self,
+        queries: &mut [Query],
+        model: &mut dyn BssrdfModel,
+        stats: &mut SssStats,
+    ) -> Result<Vec<Exit>> {
         let n = queries.len();
         let mut features = vec![0f32; n * FEATURES.len()];
         let mut z = vec![0f32; n * Z];
@@ -349,10 +363,7 @@ impl Subsurface {
             .collect();
         stats.projection += start.elapsed();
         stats.non_finite += exits.iter().filter(|(_, bad)| *bad).count() as u64;
-        stats.projection_misses += exits
-            .iter()
-            .filter(|(e, bad)| *e == Exit::Lost && !bad)
-            .count() as u64;
+        stats.projection_misses += exits.iter().filter(|(e, bad)| *e == Exit::Lost && !bad).count() as u64;
         Ok(exits.into_iter().map(|(e, _)| e).collect())
     }
 
