@@ -208,3 +208,56 @@ fn no_subsurface_loads_no_model() {
     let (mean, se) = disc_mean(&film.pixels(), 8, 0);
     assert!((mean - 0.5).abs() < 4.0 * se + 1e-3, "{mean} +- {se}");
 }
+
+/// Block means (12 x 12 pixel blocks) of an image per channel, with the
+/// standard error of each from the spread of its pixels.
+fn block_means(pixels: &[Vec3], width: usize, height: usize, block: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    for by in (0..height).step_by(block) {
+        for bx in (0..width).step_by(block) {
+            for c in 0..3 {
+                let values: Vec<f64> = (by..(by + block).min(height))
+                    .flat_map(|y| (bx..(bx + block).min(width)).map(move |x| (x, y)))
+                    .map(|(x, y)| f64::from(pixels[y * width + x][c]))
+                    .collect();
+                let n = values.len() as f64;
+                let mean = values.iter().sum::<f64>() / n;
+                let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+                out.push((mean, (var / n).sqrt()));
+            }
+        }
+    }
+    out
+}
+
+/// The tiny scene per method at 32 spp against stored 512-spp references
+/// (tests/reference, made by the command in its README). Tolerance per 12 x 12
+/// block and channel: 5 standard errors of the block mean (the spread of its
+/// pixels, which also holds image structure, so it is conservative) plus 2%
+/// of the reference. On the machine that made the references the low-spp
+/// image is a prefix of the same sample streams, so a change of method,
+/// Fresnel, MIS or scaling by a few percent shows up as a failure.
+#[test]
+fn tiny_scene_matches_stored_references() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let scene = sss::render::gltf_scene::load(&root.join("scenes/tiny.gltf"), &Default::default()).unwrap();
+    let (width, height) = (48, 36);
+    for method in Method::ALL {
+        let reference = root.join(format!("tests/reference/tiny-{method}.exr"));
+        let (w, h, expected) = sss::render::film::read_exr(&reference).unwrap();
+        assert_eq!((w, h), (width, height), "{}", reference.display());
+        let mut o = options(method, 32, width);
+        o.height = height;
+        o.seed = 9;
+        let (pixels, _) = render(&scene, o);
+        let got = block_means(&pixels, width as usize, height as usize, 12);
+        let want = block_means(&expected, width as usize, height as usize, 12);
+        let mut worst: f64 = 0.0;
+        for (i, (&(g, se), &(r, _))) in got.iter().zip(&want).enumerate() {
+            let tolerance = 5.0 * se + 0.02 * r;
+            worst = worst.max((g - r).abs() / tolerance.max(1e-9));
+            assert!((g - r).abs() <= tolerance, "{method}: block {} channel {}: {g} vs reference {r} (tolerance {tolerance})", i / 3, i % 3);
+        }
+        eprintln!("{method}: worst block at {worst:.2} of its tolerance");
+    }
+}
