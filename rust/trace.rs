@@ -145,6 +145,8 @@ struct Entry {
 
 /// Everything built once per experiment.
 struct Prepared {
+    /// Radius of the sphere shape (its exact quadric is re-centred per entry).
+    sphere_radius: Option<f64>,
     mesh: TriangleMesh,
     bvh: Bvh,
     sampler: SurfaceSampler,
@@ -155,7 +157,9 @@ struct Prepared {
     slab_thickness: Option<f64>,
 }
 
-fn prepare(config: &TraceConfig) -> Result<Prepared> {
+/// `fit_meshes`: build the point cloud of a mesh shape even when the walk
+/// runs in the mesh (the model always needs the fitted descriptor).
+fn prepare(config: &TraceConfig, fit_meshes: bool) -> Result<Prepared> {
     let (mesh, exact_poly, slab_thickness) = match &config.shape {
         TraceShape::Slab { thickness } => {
             let t = *thickness;
@@ -184,14 +188,18 @@ fn prepare(config: &TraceConfig) -> Result<Prepared> {
         TraceShape::Mesh(mesh) => (mesh.clone(), None, None),
     };
     mesh.require_closed()?;
-    let cloud = match (config.boundary, exact_poly) {
-        (BoundaryKind::Poly, None) => {
+    let cloud = match (config.boundary == BoundaryKind::Poly || fit_meshes, exact_poly) {
+        (true, None) => {
             let sigma_n = config.medium.sigma_n();
             Some((PointCloud::sample(&mesh, sigma_n, config.seed)?, sigma_n))
         }
         _ => None,
     };
     Ok(Prepared {
+        sphere_radius: match config.shape {
+            TraceShape::Sphere { radius } => Some(radius),
+            _ => None,
+        },
         bvh: Bvh::new(&mesh),
         sampler: SurfaceSampler::new(&mesh),
         mesh,
@@ -310,7 +318,7 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
     }
     crate::error::check_range("eta", config.eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
     let start = Instant::now();
-    let prepared = prepare(config)?;
+    let prepared = prepare(config, false)?;
     // A beam at one point enters the same way every time: fit and refract once.
     let fixed = match config.incidence.uniform {
         false => Some(prepared.entry(config, &mut Pcg64Mcg::seed_from_u64(config.seed))?),
@@ -413,4 +421,223 @@ fn tally(stats: &mut TraceStats, outcome: PathOutcome, entry: &Entry, slab: Opti
         }
         PathOutcome::Leaked => stats.leaked += 1,
     }
+}
+
+/// A mean and its standard error, accumulated sample by sample.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Moments {
+    sum: f64,
+    sum_sq: f64,
+    n: usize,
+}
+
+impl Moments {
+    fn push(&mut self, x: f64) {
+        self.sum += x;
+        self.sum_sq += x * x;
+        self.n += 1;
+    }
+
+    pub fn mean(&self) -> f64 {
+        self.sum / self.n.max(1) as f64
+    }
+
+    pub fn stderr(&self) -> f64 {
+        let n = self.n.max(1) as f64;
+        let mean = self.mean();
+        ((self.sum_sq / n - mean * mean).max(0.0) / n).sqrt()
+    }
+}
+
+/// One exit drawn from the model and projected onto the shape.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelExit {
+    pub entry: DVec3,
+    pub position: DVec3,
+    /// One minus the model's absorption at the entry.
+    pub weight: f64,
+}
+
+/// The learned model's answer to the same experiment as [`run`]: every entry
+/// draws one exit, weighted by one minus the absorption output. The model is
+/// conditioned on scattering (its training set drops unscattered paths), so
+/// its fractions compare with the tracer's among scattered paths
+/// ([`TraceStats::scattered_fraction`]).
+#[derive(Clone, Debug, Default)]
+pub struct ModelTraceStats {
+    pub paths: usize,
+    pub rejected_entries: usize,
+    pub reflected: Moments,
+    pub transmitted: Moments,
+    pub absorbed: Moments,
+    /// Weight lost because neither projection ray found the surface.
+    pub missed: Moments,
+    pub exits: Vec<ModelExit>,
+    pub seconds: f64,
+}
+
+impl TraceStats {
+    /// `count` as a fraction of the paths that scattered at least once, with
+    /// its standard error: what the model's fractions estimate.
+    pub fn scattered_fraction(&self, count: usize) -> (f64, f64) {
+        let n = (self.paths - self.unscattered).max(1) as f64;
+        let p = count as f64 / n;
+        (p, (p * (1.0 - p) / n).sqrt())
+    }
+}
+
+/// What the model needs of an entry: the point, the incident frame (z along
+/// the refracted direction) and the descriptor in it, in units of sigma_n.
+#[derive(Clone, Copy)]
+struct ModelEntry {
+    point: DVec3,
+    frame: DMat3,
+    poly: Cubic,
+}
+
+/// Rows of the model per batch.
+const MODEL_BATCH: usize = 1 << 16;
+
+impl Prepared {
+    /// The analytic shape's polynomial centred at `x` (on its surface), world units.
+    fn exact_poly_at(&self, x: DVec3) -> Option<Cubic> {
+        match self.sphere_radius {
+            // (|x + p - c|^2 - R^2) / 2R with |x - c| = R: (|p|^2 + 2 p.(x - c)) / 2R.
+            Some(r) => {
+                let to_x = (x - DVec3::new(0.0, 0.0, -r)) / r;
+                let mut c = [0.0; 20];
+                c[1..4].copy_from_slice(&to_x.to_array());
+                for k in [4, 7, 9] {
+                    c[k] = 0.5 / r;
+                }
+                Some(Cubic(c))
+            }
+            // The slab's polynomial depends on z only, and entries lie on z = 0.
+            None => self.exact_poly,
+        }
+    }
+
+    fn model_entry(&self, config: &TraceConfig, rng: &mut Pcg64Mcg) -> Result<Option<ModelEntry>> {
+        let d = config.incidence.direction();
+        let Some((x, _)) = self.entry_point(&config.incidence, rng) else {
+            return Ok(None);
+        };
+        let sigma_n = config.medium.sigma_n();
+        let world = match (self.exact_poly_at(x), &self.cloud) {
+            (Some(exact), _) => exact.scaled(sigma_n),
+            (None, Some((cloud, sigma_n))) => fit(cloud, x, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly,
+            (None, None) => unreachable!("a point cloud is built for mesh shapes"),
+        };
+        let Some(n) = world.gradient(DVec3::ZERO).try_normalize() else {
+            return Ok(None);
+        };
+        if d.dot(n) >= 0.0 {
+            return Ok(None);
+        }
+        let frame = frame_from_z(enter(d, n, config.eta)?);
+        Ok(Some(ModelEntry {
+            point: x,
+            frame,
+            poly: world.rotated(frame),
+        }))
+    }
+}
+
+/// Runs the experiment of `config` with the learned model in place of the
+/// walk: features -> model -> exit in the scaled incident frame -> projection
+/// onto the shape's mesh along +/-grad P, as the renderer does.
+pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfModel) -> Result<ModelTraceStats> {
+    use crate::dataset::FEATURES;
+    use crate::inference::{EXIT, LATENT, Z};
+    if config.paths == 0 {
+        return Err(Error::Other("--paths must be at least 1".into()));
+    }
+    crate::error::check_range("eta", config.eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
+    let start = Instant::now();
+    let prepared = prepare(config, true)?;
+    let entries: Vec<Option<ModelEntry>> = if config.incidence.uniform {
+        let chunks = config.paths.div_ceil(CHUNK);
+        let per_chunk: Vec<Vec<Option<ModelEntry>>> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let mut rng = Pcg64Mcg::seed_from_u64(config.seed ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                (0..CHUNK.min(config.paths - c * CHUNK))
+                    .map(|_| prepared.model_entry(config, &mut rng))
+                    .collect()
+            })
+            .collect::<Result<_>>()?;
+        per_chunk.concat()
+    } else {
+        vec![prepared.model_entry(config, &mut Pcg64Mcg::seed_from_u64(config.seed))?; config.paths]
+    };
+    let mut stats = ModelTraceStats {
+        rejected_entries: entries.iter().filter(|e| e.is_none()).count(),
+        ..ModelTraceStats::default()
+    };
+    let entries: Vec<ModelEntry> = entries.into_iter().flatten().collect();
+    stats.paths = entries.len();
+    let medium = &config.medium;
+    let material = [
+        medium.effective_albedo() as f32,
+        medium.g as f32,
+        (2.0 * (config.eta - 1.25)) as f32,
+    ];
+    let sigma_n = medium.sigma_n();
+    let (lo, hi) = prepared.bvh.bounds();
+    let reach = (hi - lo).length();
+    let mut z_rng = Pcg64Mcg::seed_from_u64(config.seed ^ 0x5eed_2000_0000_0001);
+    for batch in entries.chunks(MODEL_BATCH) {
+        let n = batch.len();
+        let mut features = Vec::with_capacity(n * FEATURES.len());
+        for e in batch {
+            features.extend(e.poly.to_f32());
+            features.extend(material);
+        }
+        let z: Vec<f32> = (0..n * Z)
+            .map(|_| {
+                // Box-Muller on one uniform pair per normal: simple and exact.
+                let (u, v): (f64, f64) = (z_rng.random(), z_rng.random());
+                ((-2.0 * (1.0 - u).ln()).sqrt() * (std::f64::consts::TAU * v).cos()) as f32
+            })
+            .collect();
+        let (mut latent, mut absorption, mut exit) = (vec![0.0; n * LATENT], vec![0.0; n], vec![0.0; n * EXIT]);
+        model.shade(&features, &mut latent, &mut absorption)?;
+        model.decode(&latent, &z, &mut exit)?;
+        let projected: Vec<Option<DVec3>> = batch
+            .par_iter()
+            .zip(exit.par_chunks_exact(EXIT))
+            .map(|(e, x)| {
+                let local = DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2]));
+                let point = e.point + sigma_n * (e.frame * local);
+                let gradient = e.frame * e.poly.gradient(local);
+                crate::descriptor::project(&prepared.bvh, point.as_vec3(), gradient.as_vec3(), reach)
+                    .map(|hit| hit.point.as_dvec3())
+            })
+            .collect();
+        for ((e, &a), position) in batch.iter().zip(&absorption).zip(projected) {
+            let a = f64::from(a).clamp(0.0, 1.0);
+            let weight = 1.0 - a;
+            stats.absorbed.push(a);
+            let transmitted = match (position, prepared.slab_thickness) {
+                (Some(p), Some(t)) => p.z < -0.5 * t,
+                _ => false,
+            };
+            stats.reflected.push(if position.is_some() && !transmitted {
+                weight
+            } else {
+                0.0
+            });
+            stats.transmitted.push(if transmitted { weight } else { 0.0 });
+            stats.missed.push(if position.is_none() { weight } else { 0.0 });
+            if let Some(position) = position {
+                stats.exits.push(ModelExit {
+                    entry: e.point,
+                    position,
+                    weight,
+                });
+            }
+        }
+    }
+    stats.seconds = start.elapsed().as_secs_f64();
+    Ok(stats)
 }

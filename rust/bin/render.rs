@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use sss::inference::BackendChoice;
 use sss::render::gltf_scene::{self, LoadOptions};
 use sss::render::{Method, RenderOptions, Renderer};
@@ -31,11 +31,12 @@ struct Cli {
     #[arg(long, num_args = 1..=2, value_names = ["W", "H"], default_values_t = [400])]
     res: Vec<u32>,
     /// Subsurface method for every SSS material.
-    #[arg(long, value_enum, default_value_t = SssArg::Learned)]
-    sss: SssArg,
-    /// Inference backend of the learned model.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    backend: BackendArg,
+    #[arg(long, value_enum, default_value_t = Method::Learned)]
+    sss: Method,
+    /// Inference backend of the learned model (auto: ONNX Runtime when its
+    /// library is found, else native).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    backend: BackendChoice,
     /// Model folder (ONNX graphs + model.json).
     #[arg(long, default_value = "models")]
     model: PathBuf,
@@ -56,21 +57,6 @@ struct Cli {
     /// Print the statistics as one JSON object instead of the summary line.
     #[arg(long)]
     json: bool,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum SssArg {
-    Learned,
-    Volpath,
-    VolpathDiffuse,
-    VolpathPoly,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum BackendArg {
-    Auto,
-    Onnx,
-    Native,
 }
 
 fn main() -> ExitCode {
@@ -116,12 +102,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         None => None,
     };
-    let method = match cli.sss {
-        SssArg::Learned => Method::Learned,
-        SssArg::Volpath => Method::Volpath,
-        SssArg::VolpathDiffuse => Method::VolpathDiffuse,
-        SssArg::VolpathPoly => Method::VolpathPoly,
-    };
+    let method = cli.sss;
     let options = RenderOptions {
         width,
         height,
@@ -131,11 +112,7 @@ fn run(cli: Cli) -> Result<()> {
         seed: cli.seed,
         method,
         model: cli.model,
-        backend: match cli.backend {
-            BackendArg::Auto => BackendChoice::Auto,
-            BackendArg::Onnx => BackendChoice::Onnx,
-            BackendArg::Native => BackendChoice::Native,
-        },
+        backend: cli.backend,
         threads,
         progress: true,
     };

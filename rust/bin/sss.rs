@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use sss::descriptor::{FitOptions, VertexDescriptors};
 use sss::geometry::{load::load_mesh, procedural::Shape, TriangleMesh};
+use sss::inference::BackendChoice;
 use sss::medium::Medium;
 use sss::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::{Error, Result};
@@ -202,12 +203,20 @@ struct TraceArgs {
     /// Tessellation of slab, sphere and procedural meshes.
     #[arg(long, default_value_t = 128)]
     resolution: u32,
-    /// Write exits (x, y, z, dx, dy, dz, bounces) as an n x 7 f32 .npy.
+    /// Write exits (x, y, z, dx, dy, dz, bounces) as an n x 7 f32 .npy; with
+    /// --model, (x, y, z, weight) as n x 4.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Print the numbers as JSON.
     #[arg(long)]
     json: bool,
+    /// Draw the exits from the learned model in this folder instead of the
+    /// walk (same configuration, weighted by one minus its absorption).
+    #[arg(long, num_args = 0..=1, default_missing_value = "models", value_name = "DIR")]
+    model: Option<PathBuf>,
+    /// Inference backend for --model.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    backend: BackendChoice,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -257,6 +266,11 @@ fn trace(args: &TraceArgs) -> Result<()> {
         seed: args.seed,
         resolution: args.resolution,
     };
+    if let Some(dir) = &args.model {
+        let threads = rayon::current_num_threads();
+        let mut model = sss::inference::load(dir, args.backend, threads)?;
+        return trace_model(args, &sss::trace::run_model(&config, model.as_mut())?);
+    }
     let stats = sss::trace::run(&config)?;
     if args.json {
         println!("{}", trace_json(&stats));
@@ -273,6 +287,57 @@ fn trace(args: &TraceArgs) -> Result<()> {
             })
             .collect();
         sss::io::write_npy_f32(out, stats.exits.len(), 7, data)?;
+        if !args.json {
+            println!("wrote        {} ({} exits)", out.display(), stats.exits.len());
+        }
+    }
+    Ok(())
+}
+
+/// Reports the model's answer in the tracer's terms.
+fn trace_model(args: &TraceArgs, stats: &sss::trace::ModelTraceStats) -> Result<()> {
+    let rows = [
+        ("reflected", &stats.reflected),
+        ("transmitted", &stats.transmitted),
+        ("absorbed", &stats.absorbed),
+        ("missed", &stats.missed),
+    ];
+    if args.json {
+        let mut fractions = serde_json::Map::new();
+        for (name, m) in rows {
+            fractions.insert(
+                name.into(),
+                serde_json::json!({ "fraction": m.mean(), "stderr": m.stderr() }),
+            );
+        }
+        let json = serde_json::json!({
+            "model": args.model,
+            "paths": stats.paths,
+            "fractions": fractions,
+            "rejected_entries": stats.rejected_entries,
+            "seconds": stats.seconds,
+        });
+        println!("{json}");
+    } else {
+        println!("paths        {} (model; fractions of scattered light)", stats.paths);
+        for (name, m) in rows {
+            println!("{name:<12} {:.6} +- {:.6}", m.mean(), m.stderr());
+        }
+        if stats.rejected_entries > 0 {
+            println!("rejected     {} entries", stats.rejected_entries);
+        }
+        println!("wall time    {:.3} s", stats.seconds);
+    }
+    if let Some(out) = &args.out {
+        let data = stats
+            .exits
+            .iter()
+            .flat_map(|e| {
+                let p = e.position.as_vec3();
+                [p.x, p.y, p.z, e.weight as f32]
+            })
+            .collect();
+        sss::io::write_npy_f32(out, stats.exits.len(), 4, data)?;
         if !args.json {
             println!("wrote        {} ({} exits)", out.display(), stats.exits.len());
         }
@@ -318,6 +383,12 @@ fn print_trace(stats: &TraceStats) {
             stats.rejected_entries
         );
     }
+    let (r, r_se) = stats.scattered_fraction(stats.reflected);
+    let (t, t_se) = stats.scattered_fraction(stats.transmitted);
+    let (a, a_se) = stats.scattered_fraction(stats.absorbed);
+    println!(
+        "of scattered reflected {r:.6} +- {r_se:.6}, transmitted {t:.6} +- {t_se:.6}, absorbed {a:.6} +- {a_se:.6}"
+    );
     println!("mean bounces {:.3}", stats.mean_bounces());
     println!(
         "wall time    {:.3} s ({:.0} paths/s)",
@@ -335,9 +406,18 @@ fn trace_json(stats: &TraceStats) -> String {
             serde_json::json!({ "count": count, "fraction": p, "stderr": se }),
         );
     }
+    let scattered = |count| {
+        let (p, se) = stats.scattered_fraction(count);
+        serde_json::json!({ "fraction": p, "stderr": se })
+    };
     serde_json::json!({
         "paths": stats.paths,
         "fractions": fractions,
+        "of_scattered": {
+            "reflected": scattered(stats.reflected),
+            "transmitted": scattered(stats.transmitted),
+            "absorbed": scattered(stats.absorbed),
+        },
         "side_exits": stats.side_exits,
         "rejected_entries": stats.rejected_entries,
         "mean_bounces": stats.mean_bounces(),
@@ -424,14 +504,7 @@ struct BenchInferArgs {
     /// Measure one backend (auto: ONNX Runtime if its library is found, else
     /// native) instead of both.
     #[arg(long, value_enum)]
-    backend: Option<BackendArg>,
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum BackendArg {
-    Auto,
-    Onnx,
-    Native,
+    backend: Option<BackendChoice>,
 }
 
 fn bench_infer(args: &BenchInferArgs) -> Result<()> {
@@ -440,14 +513,7 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
     let budget = std::time::Duration::from_secs_f64(args.seconds);
     let (peak, isa) = peak_flops_per_core();
     // Resolved once, so the fallback is said once and not per thread count.
-    let choice = args.backend.map(|b| {
-        match b {
-            BackendArg::Auto => sss::inference::BackendChoice::Auto,
-            BackendArg::Onnx => sss::inference::BackendChoice::Onnx,
-            BackendArg::Native => sss::inference::BackendChoice::Native,
-        }
-        .resolve()
-    });
+    let choice = args.backend.map(BackendChoice::resolve);
     let mut rows = Vec::new();
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()

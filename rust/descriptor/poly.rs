@@ -163,6 +163,17 @@ impl Cubic {
         Cubic(FrameChange::new(old_from_new).apply(&self.0))
     }
 
+    /// The polynomial in coordinates scaled by `s`: R(p) = self(s p) / s, which
+    /// keeps R's gradient equal to self's (a degree-d coefficient gains s^(d-1)).
+    pub fn scaled(&self, s: f64) -> Cubic {
+        let mut c = self.0;
+        for (c, e) in c.iter_mut().zip(&EXPONENTS) {
+            let degree = e.iter().map(|&p| i32::from(p)).sum::<i32>();
+            *c *= s.powi(degree - 1);
+        }
+        Cubic(c)
+    }
+
     pub fn to_f32(&self) -> [f32; N_COEFFS] {
         self.0.map(|c| c as f32)
     }
@@ -232,6 +243,18 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64Mcg;
+
+    #[test]
+    fn scaling_substitutes_s_p_and_divides_by_s() {
+        let mut rng = Pcg64Mcg::seed_from_u64(5);
+        let p = Cubic(std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+        let s = 0.37;
+        let q = p.scaled(s);
+        for _ in 0..10 {
+            let x = DVec3::new(rng.random(), rng.random(), rng.random());
+            assert!((q.eval(x) - p.eval(s * x) / s).abs() < 1e-12);
+        }
+    }
 
     fn random_rotation(rng: &mut Pcg64Mcg) -> DMat3 {
         let axis = DVec3::new(

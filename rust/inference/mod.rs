@@ -195,7 +195,7 @@ impl BssrdfModel for OrtBackend {
 }
 
 /// Which backend to run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum BackendChoice {
     /// ONNX Runtime when its library is found, else native (saying so once).
     Auto,

@@ -15,7 +15,6 @@
 //! model runs on large batches and the walks spread over all threads.
 
 use std::fmt;
-use std::str::FromStr;
 use std::time::{Duration, Instant};
 
 use glam::{DMat3, DVec3, Vec3};
@@ -36,7 +35,7 @@ use crate::volpath::walk::WalkMedium;
 use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
 
 /// How subsurface transport is computed for every SSS material of a render.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Method {
     Learned,
     Volpath,
@@ -70,18 +69,6 @@ impl Method {
 impl fmt::Display for Method {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
-    }
-}
-
-impl FromStr for Method {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self> {
-        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            Error::Other(format!(
-                "unknown SSS method '{s}' (expected learned, volpath, volpath-diffuse or volpath-poly)"
-            ))
-        })
     }
 }
 
