@@ -1,0 +1,220 @@
+"""Error against time per scene and method: the evaluation of issue 7.
+
+    python bench/error_time.py [--scenes default soap taper matrix] [--budgets 1 2 4 8 16]
+
+For each scene:
+1. A converged reference: volpath at --reference-spp, rendered as two halves
+   with different seeds (cached in out/eval/<scene>/reference-{a,b}.exr). The
+   reference is their mean; its own noise is measured from their difference
+   (relMSE(a, b) / 4 is the relMSE of the mean), so it can be compared with
+   the errors it judges.
+2. Every method (learned with each backend, volpath, volpath-diffuse,
+   volpath-poly) at each time budget of the ladder, budgets in the outer loop
+   so that machine noise spreads over all methods alike (cached per render).
+3. relMSE (mean of (x - r)^2 / (r^2 + 0.01), channels averaged) and RMSE
+   against the reference; a log-log plot per scene, error maps at one budget,
+   and bench/results/error_time.json.
+
+Renders take the render time (after setup: descriptor precompute, model load)
+as their budget; setup is reported separately. Rerunning reuses every cached
+image, so the script resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+ROOT = Path(__file__).resolve().parent.parent
+METHODS = [
+    ("learned", "native"),
+    ("learned", "onnx"),
+    ("volpath", "native"),
+    ("volpath-diffuse", "native"),
+    ("volpath-poly", "native"),
+]
+
+
+def render_binary() -> Path:
+    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    binary = target / "release" / "render"
+    if not binary.exists():
+        subprocess.run(["cargo", "build", "--release", "--bin", "render"], cwd=ROOT, check=True)
+    return binary
+
+
+def read_exr(path: Path) -> np.ndarray:
+    image = oiio.ImageBuf(str(path))
+    if image.has_error:
+        sys.exit(f"{path}: {image.geterror()}")
+    return image.get_pixels(oiio.FLOAT)[..., :3].astype(np.float64)
+
+
+def write_png(path: Path, rgb: np.ndarray) -> None:
+    spec = oiio.ImageSpec(rgb.shape[1], rgb.shape[0], 3, oiio.UINT8)
+    out = oiio.ImageBuf(spec)
+    out.set_pixels(oiio.ROI(), (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8))
+    tmp = path.with_name(path.stem + ".tmp.png")
+    if not out.write(str(tmp)):
+        sys.exit(f"{path}: {out.geterror()}")
+    tmp.replace(path)
+
+
+def rel_mse(x: np.ndarray, reference: np.ndarray) -> float:
+    return float(np.mean((x - reference) ** 2 / (reference**2 + 1e-2)))
+
+
+def rmse(x: np.ndarray, reference: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((x - reference) ** 2)))
+
+
+def render(binary: Path, scene: Path, out: Path, args: list[str]) -> dict:
+    """Renders unless `out` and its stats exist; returns the stats."""
+    stats_path = out.with_suffix(".json")
+    if out.exists() and stats_path.exists():
+        return json.loads(stats_path.read_text())
+    command = [str(binary), str(scene), *args, "--json", "--out", str(out)]
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    if result.returncode != 0:
+        sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
+    stats = json.loads(result.stdout.strip().splitlines()[-1])
+    stats["command"] = " ".join(command)
+    tmp = stats_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(stats, indent=2) + "\n")
+    tmp.replace(stats_path)
+    return stats
+
+
+def error_map(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per-pixel relative squared error, log-scaled to [0, 1] over 1e-4..1, as a heat map."""
+    e = np.mean((x - reference) ** 2 / (reference**2 + 1e-2), axis=2)
+    t = np.clip((np.log10(np.maximum(e, 1e-4)) + 4.0) / 4.0, 0.0, 1.0)
+    return np.stack([np.clip(2 * t, 0, 1), np.clip(2 * t - 1, 0, 1) * 0.8 + 0.2 * t, 0.3 * (1 - t)], axis=2)
+
+
+def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict:
+    scene = ROOT / "scenes" / f"{scene_name}.gltf"
+    folder = a.out / scene_name
+    folder.mkdir(parents=True, exist_ok=True)
+    res = ["--res", *map(str, a.res)]
+    half = str(a.reference_spp // 2)
+    refs = []
+    for tag, seed in (("a", 1000), ("b", 2000)):
+        stats = render(
+            binary,
+            scene,
+            folder / f"reference-{tag}.exr",
+            ["--sss", "volpath", "--spp", half, "--seed", str(seed), *res],
+        )
+        refs.append((read_exr(folder / f"reference-{tag}.exr"), stats))
+    reference = 0.5 * (refs[0][0] + refs[1][0])
+    reference_noise = rel_mse(refs[0][0], refs[1][0]) / 4.0
+    write_png(folder / "reference.png", reference ** (1 / 2.2))
+
+    runs = []
+    for budget in a.budgets:
+        for method, backend in METHODS:
+            name = f"{method}-{backend}-{budget:g}s.exr"
+            stats = render(
+                binary,
+                scene,
+                folder / name,
+                ["--sss", method, "--backend", backend, "--time-budget", str(budget), "--seed", "7", *res],
+            )
+            image = read_exr(folder / name)
+            runs.append(
+                {
+                    "method": method,
+                    "backend": stats.get("backend") or backend,
+                    "budget": budget,
+                    "seconds": stats["seconds"],
+                    "setup_seconds": stats["setup_seconds"],
+                    "spp": stats["spp"],
+                    "rel_mse": rel_mse(image, reference),
+                    "rmse": rmse(image, reference),
+                    "rel_l2": float(np.linalg.norm(image - reference) / np.linalg.norm(reference)),
+                    "projection_misses": stats["projection_misses"],
+                    "bssrdf_queries": stats["bssrdf_queries"],
+                }
+            )
+            if budget == a.map_budget:
+                write_png(folder / f"error-{method}-{backend}.png", error_map(image, reference))
+                write_png(folder / f"{method}-{backend}.png", image ** (1 / 2.2))
+    return {
+        "scene": scene_name,
+        "resolution": a.res,
+        "reference": {
+            "spp": a.reference_spp,
+            "seconds": refs[0][1]["seconds"] + refs[1][1]["seconds"],
+            "rel_mse_noise": reference_noise,
+            "commands": [r[1]["command"] for r in refs],
+        },
+        "runs": runs,
+    }
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False)
+    for ax, scene in zip(axes[0], results):
+        for method, backend in METHODS:
+            rows = [r for r in scene["runs"] if r["method"] == method and (method != "learned" or r["backend"] == backend)]
+            if not rows:
+                continue
+            label = f"{method} ({backend})" if method == "learned" else method
+            ax.loglog([r["seconds"] for r in rows], [r["rel_mse"] for r in rows], "o-", label=label, ms=3)
+        ax.axhline(scene["reference"]["rel_mse_noise"], color="grey", ls=":", lw=1, label="reference noise")
+        ax.set_title(scene["scene"])
+        ax.set_xlabel("render time (s)")
+        ax.set_ylabel("relMSE vs volpath reference")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    tmp.replace(path)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenes", nargs="+", default=["default", "soap", "taper", "matrix"])
+    parser.add_argument("--budgets", type=float, nargs="+", default=[1, 2, 4, 8, 16])
+    parser.add_argument("--map-budget", type=float, default=8)
+    parser.add_argument("--res", type=int, nargs=2, default=[160, 120])
+    parser.add_argument("--reference-spp", type=int, default=512)
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "eval")
+    parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "error_time.json")
+    a = parser.parse_args()
+
+    binary = render_binary()
+    results = []
+    for scene in a.scenes:
+        print(f"{scene}: reference and {len(a.budgets)} budgets x {len(METHODS)} methods", flush=True)
+        results.append(evaluate_scene(binary, scene, a))
+    record = {
+        "command": "python bench/error_time.py " + " ".join(sys.argv[1:]),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "scenes": results,
+    }
+    a.json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = a.json.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(a.json)
+    plot(results, a.json.with_suffix(".png"))
+    print(f"wrote {a.json} and {a.json.with_suffix('.png')}")
+
+
+if __name__ == "__main__":
+    main()
