@@ -133,7 +133,8 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
             runs.append(
                 {
                     "method": method,
-                    "backend": stats.get("backend") or backend,
+                    "backend": backend,
+                    "ran_backend": stats.get("backend"),
                     "budget": budget,
                     "seconds": stats["seconds"],
                     "setup_seconds": stats["setup_seconds"],
@@ -170,7 +171,7 @@ def plot(results: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False)
     for ax, scene in zip(axes[0], results):
         for method, backend in METHODS:
-            rows = [r for r in scene["runs"] if r["method"] == method and (method != "learned" or r["backend"] == backend)]
+            rows = [r for r in scene["runs"] if (r["method"], r["backend"]) == (method, backend)]
             if not rows:
                 continue
             label = f"{method} ({backend})" if method == "learned" else method
@@ -185,6 +186,70 @@ def plot(results: list[dict], path: Path) -> None:
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=120)
     tmp.replace(path)
+
+
+def bias_and_variance(rows: list[dict]) -> tuple[float, float]:
+    """Least-squares fit relMSE(t) = bias + c / t over the ladder (both >= 0):
+    the bias term is the error left as the noise goes to zero."""
+    t = np.array([r["seconds"] for r in rows])
+    e = np.array([r["rel_mse"] for r in rows])
+    a = np.stack([np.ones_like(t), 1.0 / t], axis=1)
+    # Weighted by 1/e so that small errors count as much as large ones.
+    (bias, c), *_ = np.linalg.lstsq(a / e[:, None], np.ones_like(e), rcond=None)
+    if bias < 0:
+        bias, c = 0.0, float(np.sum(e / t * (1 / t)) / np.sum((1 / t) ** 2))
+    return float(bias), float(c)
+
+
+def time_to_error(rows: list[dict], target: float) -> float | None:
+    """Render time at which the log-log interpolated error reaches `target`."""
+    rows = sorted(rows, key=lambda r: r["seconds"])
+    for lo, hi in zip(rows, rows[1:]):
+        if lo["rel_mse"] >= target >= hi["rel_mse"]:
+            f = (np.log(target) - np.log(lo["rel_mse"])) / (np.log(hi["rel_mse"]) - np.log(lo["rel_mse"]))
+            return float(np.exp(np.log(lo["seconds"]) + f * (np.log(hi["seconds"]) - np.log(lo["seconds"]))))
+    if rows and rows[0]["rel_mse"] <= target:
+        return rows[0]["seconds"]
+    return None
+
+
+def tables(results: list[dict]) -> str:
+    """Markdown: equal-time error, time to reach volpath's final error, bias."""
+    out = []
+    for scene in results:
+        name = scene["scene"]
+        ref = scene["reference"]
+        out.append(f"### {name}\n")
+        out.append(
+            f"Reference: volpath, {ref['spp']} spp ({ref['seconds']:.0f} s), its own relMSE "
+            f"{ref['rel_mse_noise']:.2e} (from its two halves).\n"
+        )
+        budgets = sorted({r["budget"] for r in scene["runs"]})
+        rows_of = {k: [r for r in scene["runs"] if (r["method"], r["backend"]) == k] for k in METHODS}
+        rows_of = {k: v for k, v in rows_of.items() if v}
+        out.append("| method | " + " | ".join(f"relMSE @ {b:g} s" for b in budgets) + " | spp @ max | bias (t -> inf) |")
+        out.append("|---|" + "---|" * (len(budgets) + 2))
+        for k, rows in rows_of.items():
+            by_budget = {r["budget"]: r for r in rows}
+            bias, _ = bias_and_variance(rows)
+            label = f"{k[0]} ({k[1]})" if k[0] == "learned" else k[0]
+            cells = " | ".join(f"{by_budget[b]['rel_mse']:.2e}" if b in by_budget else "-" for b in budgets)
+            out.append(f"| {label} | {cells} | {by_budget[budgets[-1]]['spp']} | {bias:.2e} |")
+        volpath = rows_of[("volpath", "native")]
+        target = min(r["rel_mse"] for r in volpath)
+        t_volpath = time_to_error(volpath, target)
+        out.append(f"\nTime to reach volpath's error at its largest budget ({target:.2e}):\n")
+        out.append("| method | time s | speed-up vs volpath |")
+        out.append("|---|---|---|")
+        for k, rows in rows_of.items():
+            t = time_to_error(rows, target)
+            label = f"{k[0]} ({k[1]})" if k[0] == "learned" else k[0]
+            if t is None:
+                out.append(f"| {label} | not reached (bias) | - |")
+            else:
+                out.append(f"| {label} | {t:.2f} | {t_volpath / t:.1f}x |")
+        out.append("")
+    return "\n".join(out)
 
 
 def main() -> None:
@@ -213,7 +278,11 @@ def main() -> None:
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(a.json)
     plot(results, a.json.with_suffix(".png"))
-    print(f"wrote {a.json} and {a.json.with_suffix('.png')}")
+    markdown = a.json.with_suffix(".md")
+    tmp = markdown.with_suffix(".md.tmp")
+    tmp.write_text(tables(results) + "\n")
+    tmp.replace(markdown)
+    print(f"wrote {a.json}, {a.json.with_suffix('.png')} and {markdown}")
 
 
 if __name__ == "__main__":

@@ -353,3 +353,100 @@ impl Lights {
         self.scene_radius
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::TriangleMesh;
+    use crate::render::scene::{Camera, Material, Object, Surface};
+
+    fn halton(i: u32, base: u32) -> f32 {
+        let (mut f, mut r, mut i) = (1.0, 0.0, i);
+        while i > 0 {
+            f /= base as f32;
+            r += f * (i % base) as f32;
+            i /= base;
+        }
+        r
+    }
+
+    /// The map's density integrates to one over the sphere, and what `sample`
+    /// returns is what `pdf` says (the MIS weights depend on both agreeing).
+    #[test]
+    fn environment_map_density_is_normalised_and_consistent() {
+        let (width, height) = (16, 8);
+        let texels = (0..width * height)
+            .map(|i| Vec3::new(1.0 + (i % 7) as f32, 0.5, (i % 3) as f32))
+            .collect();
+        let light = EnvironmentLight::new(&Environment::Map {
+            width,
+            height,
+            texels,
+            strength: 2.0,
+        })
+        .unwrap();
+        let n = 200_000;
+        let integral: f64 = (0..n)
+            .map(|i| f64::from(light.pdf(uniform_sphere(Vec2::new(halton(i, 2), halton(i, 3))))))
+            .sum::<f64>()
+            * 4.0
+            * std::f64::consts::PI
+            / f64::from(n);
+        assert!((integral - 1.0).abs() < 0.01, "{integral}");
+        for i in 1..200 {
+            let (d, pdf) = light.sample(Vec2::new(halton(i, 2), halton(i, 3)));
+            assert!((pdf - light.pdf(d)).abs() <= 2e-3 * pdf, "{pdf} vs {}", light.pdf(d));
+        }
+    }
+
+    /// An emissive quad: the density of a light sample equals what
+    /// `triangle_pdf` reports for the same point, as MIS needs.
+    #[test]
+    fn area_light_sample_and_pdf_agree() {
+        let quad = TriangleMesh::new(
+            "quad",
+            vec![
+                Vec3::new(-1.0, 2.0, -1.0),
+                Vec3::new(1.0, 2.0, -1.0),
+                Vec3::new(1.0, 2.0, 1.0),
+                Vec3::new(-1.0, 2.0, 1.0),
+            ],
+            vec![[0, 1, 2], [0, 2, 3]],
+            None,
+        )
+        .unwrap();
+        let scene = Scene {
+            source: "quad".into(),
+            camera: Camera {
+                world_from_camera: glam::Affine3A::IDENTITY,
+                yfov: 1.0,
+                aspect_ratio: None,
+            },
+            objects: vec![Object {
+                name: "quad".into(),
+                mesh: quad,
+                material: 0,
+            }],
+            materials: vec![Material {
+                name: "lamp".into(),
+                emission: Vec3::splat(3.0),
+                surface: Surface::Diffuse { albedo: Vec3::ZERO },
+            }],
+            environment: None,
+            punctual_lights: Vec::new(),
+        };
+        let geometry = SceneGeometry::new(&scene);
+        let lights = Lights::new(&scene, &geometry);
+        let from = Vec3::new(0.3, 0.0, 0.2);
+        for i in 1..100 {
+            let s = lights
+                .sample(from, halton(i, 5), Vec2::new(halton(i, 2), halton(i, 3)))
+                .expect("the quad faces down, toward the point");
+            let hit = geometry.intersect(from, s.wi, f32::INFINITY).unwrap();
+            let face = (geometry.face_offset(hit.object) + hit.face) as usize;
+            let pdf = lights.triangle_pdf(face, from, hit.point, hit.normal);
+            assert!((pdf - s.pdf).abs() < 1e-3 * s.pdf, "{pdf} vs {}", s.pdf);
+            assert_eq!(s.radiance, Vec3::splat(3.0));
+        }
+    }
+}
