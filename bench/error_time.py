@@ -149,8 +149,20 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
             if budget == a.map_budget:
                 write_png(folder / f"error-{method}-{backend}.png", error_map(image, reference))
                 write_png(folder / f"{method}-{backend}.png", image ** (1 / 2.2))
+    for r in runs:
+        r["rel_mse_corrected"] = r["rel_mse"] - reference_noise
+    top = max(a.budgets)
+    learned_path = folder / f"learned-native-{top:g}s.exr"
+    poly_path = folder / f"volpath-poly-native-{top:g}s.exr"
+    seconds = {(r["method"], r["backend"]): r["seconds"] for r in runs if r["budget"] == top}
+    learned_vs_poly = {
+        "rel_mse": rel_mse(read_exr(learned_path), read_exr(poly_path)),
+        "learned_seconds": seconds[("learned", "native")],
+        "poly_seconds": seconds[("volpath-poly", "native")],
+    }
     return {
         "scene": scene_name,
+        "learned_vs_poly": learned_vs_poly,
         "resolution": a.res,
         "reference": {
             "spp": a.reference_spp,
@@ -188,11 +200,11 @@ def plot(results: list[dict], path: Path) -> None:
     tmp.replace(path)
 
 
-def bias_and_variance(rows: list[dict]) -> tuple[float, float]:
+def bias_and_variance(rows: list[dict], key: str = "rel_mse_corrected") -> tuple[float, float]:
     """Least-squares fit relMSE(t) = bias + c / t over the ladder (both >= 0):
     the bias term is the error left as the noise goes to zero."""
     t = np.array([r["seconds"] for r in rows])
-    e = np.array([r["rel_mse"] for r in rows])
+    e = np.maximum(np.array([r[key] for r in rows]), 1e-12)
     a = np.stack([np.ones_like(t), 1.0 / t], axis=1)
     # Weighted by 1/e so that small errors count as much as large ones.
     (bias, c), *_ = np.linalg.lstsq(a / e[:, None], np.ones_like(e), rcond=None)
@@ -201,14 +213,15 @@ def bias_and_variance(rows: list[dict]) -> tuple[float, float]:
     return float(bias), float(c)
 
 
-def time_to_error(rows: list[dict], target: float) -> float | None:
+def time_to_error(rows: list[dict], target: float, key: str = "rel_mse_corrected") -> float | None:
     """Render time at which the log-log interpolated error reaches `target`."""
     rows = sorted(rows, key=lambda r: r["seconds"])
+    error = lambda r: max(r[key], 1e-12)
     for lo, hi in zip(rows, rows[1:]):
-        if lo["rel_mse"] >= target >= hi["rel_mse"]:
-            f = (np.log(target) - np.log(lo["rel_mse"])) / (np.log(hi["rel_mse"]) - np.log(lo["rel_mse"]))
+        if error(lo) >= target >= error(hi):
+            f = (np.log(target) - np.log(error(lo))) / (np.log(error(hi)) - np.log(error(lo)))
             return float(np.exp(np.log(lo["seconds"]) + f * (np.log(hi["seconds"]) - np.log(lo["seconds"]))))
-    if rows and rows[0]["rel_mse"] <= target:
+    if rows and error(rows[0]) <= target:
         return rows[0]["seconds"]
     return None
 
@@ -222,7 +235,9 @@ def tables(results: list[dict]) -> str:
         out.append(f"### {name}\n")
         out.append(
             f"Reference: volpath, {ref['spp']} spp ({ref['seconds']:.0f} s), its own relMSE "
-            f"{ref['rel_mse_noise']:.2e} (from its two halves).\n"
+            f"{ref['rel_mse_noise']:.2e} (from its two halves). Errors below are measured relMSE minus that "
+            "noise (unbiased, since the reference's noise is independent of the image judged); the JSON "
+            "keeps both.\n"
         )
         budgets = sorted({r["budget"] for r in scene["runs"]})
         rows_of = {k: [r for r in scene["runs"] if (r["method"], r["backend"]) == k] for k in METHODS}
@@ -233,10 +248,12 @@ def tables(results: list[dict]) -> str:
             by_budget = {r["budget"]: r for r in rows}
             bias, _ = bias_and_variance(rows)
             label = f"{k[0]} ({k[1]})" if k[0] == "learned" else k[0]
-            cells = " | ".join(f"{by_budget[b]['rel_mse']:.2e}" if b in by_budget else "-" for b in budgets)
+            cells = " | ".join(
+                f"{by_budget[b]['rel_mse_corrected']:.2e}" if b in by_budget else "-" for b in budgets
+            )
             out.append(f"| {label} | {cells} | {by_budget[budgets[-1]]['spp']} | {bias:.2e} |")
         volpath = rows_of[("volpath", "native")]
-        target = min(r["rel_mse"] for r in volpath)
+        target = min(r["rel_mse_corrected"] for r in volpath)
         t_volpath = time_to_error(volpath, target)
         out.append(f"\nTime to reach volpath's error at its largest budget ({target:.2e}):\n")
         out.append("| method | time s | speed-up vs volpath |")
@@ -248,6 +265,13 @@ def tables(results: list[dict]) -> str:
                 out.append(f"| {label} | not reached (bias) | - |")
             else:
                 out.append(f"| {label} | {t:.2f} | {t_volpath / t:.1f}x |")
+        if "learned_vs_poly" in scene:
+            lp = scene["learned_vs_poly"]
+            out.append(
+                f"Learned against volpath-poly (its training target) directly, at the largest budget: relMSE "
+                f"{lp['rel_mse']:.2e}. That is an upper bound on their difference, dominated by volpath-poly's "
+                "own noise; the bias column above (each method against the reference) is the better estimate.\n"
+            )
         out.append("")
     return "\n".join(out)
 
