@@ -69,7 +69,7 @@ fn committed_scenes_load() {
     for m in &sss {
         assert!(close(m.g, 0.9), "g = {}", m.g);
         assert!(m.albedo.iter().all(|&a| a > 0.8), "{m:?}");
-        assert!(m.sigma_t.iter().all(|&s| (100.0..=300.0).contains(&s)), "{m:?}");
+        assert!(m.sigma_t.iter().all(|&s| (2000.0..=5000.0).contains(&s)), "{m:?}");
         assert!((1.33..=1.5).contains(&(m.eta as f32)), "{m:?}");
     }
     // Everything but the light rests on the floor, whose top is at y = 0.
@@ -116,6 +116,102 @@ fn committed_scenes_load() {
     let tiny = load_committed("tiny");
     assert_eq!(media(&tiny).len(), 1);
     assert!(tiny.objects.iter().map(|o| o.mesh.indices.len()).sum::<usize>() < 1000);
+}
+
+/// The evaluation scenes of Figs. 1, 10 and 11: what each is for must hold in
+/// the committed files.
+#[test]
+fn evaluation_scenes_have_their_figures_properties() {
+    let soap = load_committed("soap");
+    let bars: Vec<_> = soap
+        .objects
+        .iter()
+        .filter(|o| matches!(soap.materials[o.material].surface, Surface::Subsurface(_)))
+        .collect();
+    assert_eq!(bars.len(), 3);
+    assert!(media(&soap)
+        .iter()
+        .all(|m| close(m.g, 0.9) && m.albedo.iter().all(|&a| a > 0.8)));
+    for bar in bars {
+        let mesh = &bar.mesh;
+        assert!(mesh.topology().is_closed(), "{}", bar.name);
+        let (lo, hi) = mesh.bounds();
+        let height = hi.y - lo.y;
+        assert!(lo.y.abs() < 1e-4, "{} bottom at {}", bar.name, lo.y);
+        // Groove floors face up like the top but lie well below it.
+        let engraved = mesh
+            .positions
+            .iter()
+            .zip(&mesh.normals)
+            .filter(|(p, n)| n.y > 0.95 && p.y > lo.y + 0.5 * height && p.y < hi.y - 0.05 * height)
+            .count();
+        assert!(engraved > 10, "{}: {engraved} vertices in grooves", bar.name);
+    }
+
+    let taper = load_committed("taper");
+    let [m] = media(&taper)[..] else {
+        panic!("{:?}", media(&taper))
+    };
+    assert!(m.is_monochrome() && m.g == 0.95 && m.albedo[0] == 0.99999 && m.eta == 1.5);
+    let wedge = &taper.objects.iter().find(|o| o.name == "taper/taper").unwrap().mesh;
+    let (lo, hi) = wedge.bounds();
+    let thickness = |x: f32| {
+        let near = wedge.positions.iter().filter(|p| (p.x - x).abs() < 1e-4);
+        near.fold(0.0f32, |t, p| t.max(2.0 * p.z.abs()))
+    };
+    let optical = |x: f32| m.sigma_t[0] * f64::from(thickness(x));
+    assert!(
+        close(optical(lo.x), 100.0) && (optical(hi.x) - 1.0).abs() < 1e-3,
+        "{}",
+        optical(hi.x)
+    );
+    let emissive = taper
+        .objects
+        .iter()
+        .filter(|o| taper.materials[o.material].emission == Vec3::splat(5.0));
+    let black = taper.objects.iter().filter(|o| {
+        let material = &taper.materials[o.material];
+        material.emission == Vec3::ZERO && material.surface == Surface::Diffuse { albedo: Vec3::ZERO }
+    });
+    assert_eq!((emissive.count(), black.count()), (32, 32));
+    assert!(taper.environment.is_none() && taper.punctual_lights.is_empty());
+
+    let matrix = load_committed("matrix");
+    let mut rows: Vec<(usize, Vec<(f32, f32)>)> = Vec::new();
+    for object in &matrix.objects {
+        if !matches!(matrix.materials[object.material].surface, Surface::Subsurface(_)) {
+            continue;
+        }
+        let (lo, hi) = object.mesh.bounds();
+        assert!(lo.y.abs() < 1e-4, "{} bottom at {}", object.name, lo.y);
+        let entry = ((lo.x + hi.x) / 2.0, (hi - lo).max_element());
+        match rows.iter_mut().find(|(material, _)| *material == object.material) {
+            Some((_, row)) => row.push(entry),
+            None => rows.push((object.material, vec![entry])),
+        }
+    }
+    assert_eq!(rows.len(), 4);
+    for (material, row) in &mut rows {
+        assert_eq!(row.len(), 4, "material {material}");
+        row.sort_by(|a, b| a.0.total_cmp(&b.0));
+        assert!(row.windows(2).all(|w| w[1].1 < 0.8 * w[0].1), "left to right: {row:?}");
+    }
+    let mut media = media(&matrix);
+    media.dedup();
+    let summary: Vec<_> = media
+        .iter()
+        .map(|m| (m.albedo[0], m.g, m.eta, m.is_monochrome()))
+        .collect();
+    assert_eq!(
+        summary,
+        [
+            (0.6, 0.0, 1.0, true),
+            (0.99, 0.0, 1.5, true),
+            (0.99, 0.9, 1.5, true),
+            (0.95, 0.9, 1.33, false)
+        ]
+    );
+    assert!(matrix.camera.aspect_ratio.is_some_and(|a| a >= 4.0 / 3.0));
 }
 
 fn volume_spec() -> VolumeSpec {

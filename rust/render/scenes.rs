@@ -6,12 +6,13 @@
 
 use std::f32::consts::PI;
 
-use glam::{Affine3A, Quat, Vec3};
+use glam::{Affine3A, Quat, Vec2, Vec3};
 
 use super::scene::SubsurfaceMedium;
 use super::scene_writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
+use crate::geometry::TriangleMesh;
 
 /// Every scene with its file stem, in the order `sss scenes` writes them.
 pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
@@ -21,6 +22,9 @@ pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
         ("sphere", sphere()?),
         ("no-sss", no_sss()?),
         ("tiny", tiny()?),
+        ("soap", soap()?),
+        ("taper", taper()?),
+        ("matrix", matrix()?),
     ])
 }
 
@@ -29,20 +33,10 @@ pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
 pub fn default() -> Result<SceneBuilder> {
     let mut scene = SceneBuilder::new();
     floor_and_light(&mut scene)?;
-    let soap = |attenuation_color: Vec3, attenuation_distance: f32, multiscatter_color: Vec3, ior: f32| MaterialSpec {
-        surface: SurfaceSpec::Volume(VolumeSpec {
-            attenuation_color,
-            attenuation_distance,
-            multiscatter_color,
-            scatter_anisotropy: 0.9,
-            ior,
-        }),
-        emission: Vec3::ZERO,
-    };
     let bars = [
         (
             "soap-amber",
-            soap(Vec3::new(0.3, 0.25, 0.2), 0.0005, Vec3::new(0.97, 0.8, 0.6), 1.4),
+            soap_medium(Vec3::new(0.3, 0.25, 0.2), 0.0005, Vec3::new(0.97, 0.8, 0.6), 1.4),
             Vec3::new(0.09, 0.045, 0.06),
             0.03,
             Vec3::new(-0.2, 0.0, 0.02),
@@ -50,7 +44,7 @@ pub fn default() -> Result<SceneBuilder> {
         ),
         (
             "soap-blue",
-            soap(Vec3::new(0.25, 0.22, 0.2), 0.0004, Vec3::new(0.7, 0.92, 0.98), 1.5),
+            soap_medium(Vec3::new(0.25, 0.22, 0.2), 0.0004, Vec3::new(0.7, 0.92, 0.98), 1.5),
             Vec3::new(0.08, 0.04, 0.055),
             0.025,
             Vec3::new(0.02, 0.0, -0.12),
@@ -58,7 +52,7 @@ pub fn default() -> Result<SceneBuilder> {
         ),
         (
             "soap-green",
-            soap(Vec3::new(0.28, 0.24, 0.3), 0.0005, Vec3::new(0.8, 0.97, 0.75), 1.33),
+            soap_medium(Vec3::new(0.28, 0.24, 0.3), 0.0005, Vec3::new(0.8, 0.97, 0.75), 1.33),
             Vec3::new(0.07, 0.035, 0.05),
             0.03,
             Vec3::new(0.2, 0.0, 0.05),
@@ -72,7 +66,7 @@ pub fn default() -> Result<SceneBuilder> {
     }
     let milk = scene.material(
         "milk",
-        &soap(Vec3::new(0.22, 0.22, 0.25), 0.0004, Vec3::new(0.99, 0.97, 0.93), 1.45),
+        &soap_medium(Vec3::new(0.22, 0.22, 0.25), 0.0004, Vec3::new(0.99, 0.97, 0.93), 1.45),
     );
     let (major, minor) = (0.07, 0.03);
     let torus = Shape::Torus { major, minor }.mesh(6)?;
@@ -191,6 +185,213 @@ pub fn tiny() -> Result<SceneBuilder> {
     Ok(scene)
 }
 
+/// Figure 1 of the paper: three soap bars with grooves engraved in their tops,
+/// close up, so that the model's response to geometric detail (light escaping
+/// through the groove walls, darker groove floors) dominates the image. Media
+/// as in [`default`]: dense (sigma_t ~2000-3000), albedo 0.9-0.999, g = 0.9.
+///
+/// The bars are boxy superellipsoids rather than [`Shape::RoundedBox`]es: their
+/// lattice puts a sixth of the vertices on the top face (a rounded box's only a
+/// 54th), fine enough for ~1.5 cm grooves within the file-size budget.
+pub fn soap() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    floor_and_light(&mut scene)?;
+    let ring = polygon(Vec2::ZERO, 0.032, 40);
+    let stripes = [-0.022, 0.0, 0.022].map(|z| [Vec2::new(-0.045, z), Vec2::new(0.045, z)]);
+    let diamond = polygon(Vec2::ZERO, 0.034, 4);
+    let bars = [
+        (
+            "soap-amber",
+            soap_medium(Vec3::new(0.3, 0.25, 0.2), 0.0005, Vec3::new(0.97, 0.8, 0.6), 1.4),
+            Vec3::new(0.09, 0.035, 0.06),
+            &ring[..],
+            Vec3::new(-0.2, 0.0, 0.03),
+            15.0,
+        ),
+        (
+            "soap-blue",
+            soap_medium(Vec3::new(0.25, 0.22, 0.2), 0.0004, Vec3::new(0.7, 0.92, 0.98), 1.5),
+            Vec3::new(0.085, 0.03, 0.055),
+            &stripes[..],
+            Vec3::new(0.0, 0.0, -0.04),
+            -10.0,
+        ),
+        (
+            "soap-green",
+            soap_medium(Vec3::new(0.28, 0.24, 0.3), 0.0005, Vec3::new(0.8, 0.97, 0.75), 1.33),
+            Vec3::new(0.08, 0.035, 0.055),
+            &diamond[..],
+            Vec3::new(0.2, 0.0, 0.04),
+            -25.0,
+        ),
+    ];
+    // The superquadric's vertical axis is z; this turns it to y.
+    let upright = Affine3A::from_quat(Quat::from_rotation_x(-PI / 2.0));
+    for (name, material, half, strokes, at, yaw) in bars {
+        let material = scene.material(name, &material);
+        let bar = Shape::Superquadric {
+            exponents: (0.35, 0.3),
+            half_extents: Vec3::new(half.x, half.z, half.y),
+        }
+        .mesh(16)?
+        .transformed(upright);
+        let engraved = engrave(&bar, strokes, 0.007, 0.12 * 2.0 * half.y)?;
+        scene.object(name, &engraved, material, on_floor(at, half.y, yaw));
+    }
+    scene.environment_constant(Vec3::splat(0.08));
+    let target = Vec3::new(0.0, 0.02, 0.0);
+    let (sin, cos) = (PI / 4.0).sin_cos();
+    scene.camera(
+        target + 0.68 * Vec3::new(0.0, sin, cos),
+        target,
+        Vec3::Y,
+        35.0,
+        4.0 / 3.0,
+    );
+    Ok(scene)
+}
+
+/// Figure 10 of the paper: a checkerboard light seen through a tapered block of
+/// a strongly forward-scattering, almost non-absorbing medium (g = 0.95, albedo
+/// 0.99999, eta 1.5). Its optical thickness falls linearly from 100 at the thick
+/// (left) end to 1 at the tip, so the checkers go from hidden to sharp through
+/// a range of directional blur. The checkerboard is the only light.
+pub fn taper() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    let (length, base) = (0.6, 0.25);
+    let medium = scene.material(
+        "forward-scattering",
+        &MaterialSpec {
+            surface: SurfaceSpec::Medium(SubsurfaceMedium {
+                sigma_t: [f64::from(100.0 / base); 3],
+                albedo: [0.99999; 3],
+                g: 0.95,
+                eta: 1.5,
+            }),
+            emission: Vec3::ZERO,
+        },
+    );
+    // The thickness runs along z, towards the camera and the checkerboard.
+    let wedge = Shape::Wedge {
+        length,
+        base,
+        tip: base / 100.0,
+    }
+    .mesh(16)?;
+    scene.object("taper", &wedge, medium, Affine3A::IDENTITY);
+    let lit = scene.material("checker-light", &MaterialSpec::emitter(Vec3::splat(5.0)));
+    let dark = scene.material("checker-black", &MaterialSpec::diffuse(Vec3::ZERO));
+    let (cells, half_cell) = (8, 0.085);
+    let cell = sharp_box(Vec3::new(half_cell, half_cell, 0.005))?;
+    for i in 0..cells {
+        for j in 0..cells {
+            let centre = |k: i32| (2 * k + 1 - cells) as f32 * half_cell;
+            let at = Vec3::new(centre(i), centre(j), -0.2);
+            let (name, material) = if (i + j) % 2 == 0 {
+                ("lit", lit)
+            } else {
+                ("black", dark)
+            };
+            scene.object(
+                &format!("checker-{name}-{i}-{j}"),
+                &cell,
+                material,
+                Affine3A::from_translation(at),
+            );
+        }
+    }
+    scene.camera(Vec3::new(0.0, 0.1, 1.2), Vec3::ZERO, Vec3::Y, 35.0, 4.0 / 3.0);
+    Ok(scene)
+}
+
+/// Figure 11 of the paper: rows of four media, columns of shapes shrinking from
+/// 0.2 to 0.035 across (a lumpy blob, a cube, a cylinder, a sphere), so that
+/// within a row the diffusion radius grows from small to larger than the
+/// object, where planar models lose energy. Row media, front to back: (a)
+/// albedo 0.6, g 0, eta 1, sigma_t 60; (b) albedo 0.99, g 0, eta 1.5, sigma_t
+/// 150; (c) as (b) with g 0.9 and sigma_t 200; (d) albedo 0.95, g 0.9, eta
+/// 1.33, sigma_t (80, 120, 180).
+pub fn matrix() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    floor_and_light(&mut scene)?;
+    // In front of the light, which the camera then looks past and which lights
+    // the grid from behind, through the thin parts.
+    let target = Vec3::new(0.0, 0.0, 0.25);
+    let rows = [
+        ("a", [60.0; 3], 0.6, 0.0, 1.0),
+        ("b", [150.0; 3], 0.99, 0.0, 1.5),
+        ("c", [200.0; 3], 0.99, 0.9, 1.5),
+        ("d", [80.0, 120.0, 180.0], 0.95, 0.9, 1.33),
+    ];
+    let columns = [("wavy", 0.2), ("cube", 0.11), ("cylinder", 0.06), ("sphere", 0.035)];
+    let shapes = columns
+        .iter()
+        .map(|&(name, size)| matrix_shape(name, size).map(|mesh| (name, mesh)))
+        .collect::<Result<Vec<_>>>()?;
+    for (row, (label, sigma_t, albedo, g, eta)) in rows.into_iter().enumerate() {
+        let material = scene.material(
+            &format!("medium-{label}"),
+            &MaterialSpec {
+                surface: SurfaceSpec::Medium(SubsurfaceMedium {
+                    sigma_t,
+                    albedo: [albedo; 3],
+                    g,
+                    eta,
+                }),
+                emission: Vec3::ZERO,
+            },
+        );
+        for (column, (name, mesh)) in shapes.iter().enumerate() {
+            let at = target + Vec3::new(0.3 * column as f32 - 0.45, 0.0, 0.39 - 0.26 * row as f32);
+            let lowest = mesh.bounds().0.y;
+            scene.object(&format!("{label}-{name}"), mesh, material, on_floor(at, -lowest, 20.0));
+        }
+    }
+    scene.environment_constant(Vec3::splat(0.05));
+    let (sin, cos) = (50f32.to_radians()).sin_cos();
+    scene.camera(
+        target + 1.55 * Vec3::new(0.0, sin, cos),
+        target,
+        Vec3::Y,
+        35.0,
+        4.0 / 3.0,
+    );
+    Ok(scene)
+}
+
+/// One column of [`matrix`], `size` across, centred on the origin with y up.
+fn matrix_shape(name: &str, size: f32) -> Result<TriangleMesh> {
+    let half = 0.5 * size;
+    match name {
+        // Overlapping lumps: creases and bulges at a scale below the object's.
+        "wavy" => {
+            let lumps = [
+                (Vec3::new(0.0, 0.0, 0.0), 0.3),
+                (Vec3::new(0.3, -0.05, 0.05), 0.2),
+                (Vec3::new(-0.28, -0.03, -0.08), 0.22),
+                (Vec3::new(0.02, -0.05, 0.3), 0.19),
+                (Vec3::new(-0.06, -0.04, -0.3), 0.18),
+                (Vec3::new(0.1, 0.18, -0.06), 0.17),
+            ];
+            let spheres = lumps.iter().map(|&(c, r)| (c * size, r * size)).collect();
+            Shape::Blobby { spheres }.mesh(2)
+        }
+        "cube" => Shape::RoundedBox {
+            half_extents: Vec3::splat(half),
+            radius: 0.1 * half,
+        }
+        .mesh(4),
+        // Standing on its cap: the cylinder's axis z turned to y.
+        "cylinder" => Ok(Shape::Cylinder {
+            radius: 0.7 * half,
+            half_height: half,
+        }
+        .mesh(6)?
+        .transformed(Affine3A::from_quat(Quat::from_rotation_x(-PI / 2.0)))),
+        _ => Shape::Sphere { radius: half }.mesh(6),
+    }
+}
+
 /// The unit sphere of [`furnace`] and [`sphere`] in a white environment.
 fn sphere_scene(medium: SubsurfaceMedium, sun: bool) -> Result<SceneBuilder> {
     let mut scene = SceneBuilder::new();
@@ -245,7 +446,7 @@ fn overview_camera(scene: &mut SceneBuilder) {
     );
 }
 
-fn sharp_box(half_extents: Vec3) -> Result<crate::geometry::TriangleMesh> {
+fn sharp_box(half_extents: Vec3) -> Result<TriangleMesh> {
     Shape::RoundedBox {
         half_extents,
         radius: 0.0,
@@ -260,4 +461,60 @@ fn on_floor(at: Vec3, half_height: f32, yaw_degrees: f32) -> Affine3A {
         Quat::from_rotation_y(yaw_degrees.to_radians()),
         at + Vec3::Y * half_height,
     )
+}
+
+/// A soap-like medium in glTF terms, forward scattering (g = 0.9).
+fn soap_medium(attenuation_color: Vec3, attenuation_distance: f32, multiscatter_color: Vec3, ior: f32) -> MaterialSpec {
+    MaterialSpec {
+        surface: SurfaceSpec::Volume(VolumeSpec {
+            attenuation_color,
+            attenuation_distance,
+            multiscatter_color,
+            scatter_anisotropy: 0.9,
+            ior,
+        }),
+        emission: Vec3::ZERO,
+    }
+}
+
+/// The closed polygon of `sides` segments inscribed in the circle of `radius`
+/// about `centre`, for [`engrave`] (a ring when `sides` is large).
+fn polygon(centre: Vec2, radius: f32, sides: usize) -> Vec<[Vec2; 2]> {
+    let corner = |k: usize| centre + radius * Vec2::from_angle(2.0 * PI * k as f32 / sides as f32);
+    (0..sides).map(|k| [corner(k), corner(k + 1)]).collect()
+}
+
+/// `mesh` with grooves cut into its top: each vertex above y = 0 sinks along -y
+/// by `depth` times a smooth (C1) profile of its (x, z) distance d to the
+/// nearest stroke segment, cos^2(pi d / 2 half_width) within `half_width`.
+///
+/// Sinking a height field keeps it one, so the result stays closed and free of
+/// self-intersections as long as only the gently sloped top moves: a vertex to
+/// be moved whose normal is more than ~25 degrees from +y is an error, as is a
+/// result that is not closed.
+fn engrave(mesh: &TriangleMesh, strokes: &[[Vec2; 2]], half_width: f32, depth: f32) -> Result<TriangleMesh> {
+    let distance = |p: Vec2| {
+        strokes.iter().fold(f32::INFINITY, |d, &[a, b]| {
+            let t = ((p - a).dot(b - a) / (b - a).length_squared()).clamp(0.0, 1.0);
+            d.min(p.distance(a + t * (b - a)))
+        })
+    };
+    let mut positions = mesh.positions.clone();
+    for (p, n) in positions.iter_mut().zip(&mesh.normals) {
+        let d = distance(Vec2::new(p.x, p.z));
+        if p.y <= 0.0 || d >= half_width {
+            continue;
+        }
+        if n.y < 0.9 {
+            return Err(Error::InvalidParameter {
+                name: "engraving normal y",
+                value: f64::from(n.y),
+                expected: "grooves only where the top is nearly flat (normal y >= 0.9)",
+            });
+        }
+        p.y -= depth * (0.5 * PI * d / half_width).cos().powi(2);
+    }
+    let engraved = TriangleMesh::new(mesh.name.clone(), positions, mesh.indices.clone(), None)?;
+    engraved.require_closed()?;
+    Ok(engraved)
 }
