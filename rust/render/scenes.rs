@@ -188,7 +188,7 @@ pub fn tiny() -> Result<SceneBuilder> {
 /// Figure 1 of the paper: three soap bars with grooves engraved in their tops,
 /// close up, so that the model's response to geometric detail (light escaping
 /// through the groove walls, darker groove floors) dominates the image. Media
-/// as in [`default`]: dense (sigma_t ~2000-3000), albedo 0.9-0.999, g = 0.9.
+/// as in [`default`]: dense (sigma_t 2400-4000), albedo 0.95-0.9998, g = 0.9.
 ///
 /// The bars are boxy superellipsoids rather than [`Shape::RoundedBox`]es: their
 /// lattice puts a sixth of the vertices on the top face (a rounded box's only a
