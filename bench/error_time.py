@@ -151,6 +151,27 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
                 write_png(folder / f"{method}-{backend}.png", image ** (1 / 2.2))
     for r in runs:
         r["rel_mse_corrected"] = r["rel_mse"] - reference_noise
+    # The paper's Fig. 10 reports relative L2 error at 256 spp: the same here.
+    fixed = []
+    if scene_name in a.fixed_spp_scenes:
+        for method in ("volpath-poly", "learned", "volpath-diffuse", "volpath"):
+            name = f"{method}-{a.fixed_spp}spp.exr"
+            stats = render(
+                binary,
+                scene,
+                folder / name,
+                ["--sss", method, "--backend", "native", "--spp", str(a.fixed_spp), "--seed", "11", *res],
+            )
+            image = read_exr(folder / name)
+            fixed.append(
+                {
+                    "method": method,
+                    "spp": a.fixed_spp,
+                    "seconds": stats["seconds"],
+                    "rel_l2": float(np.linalg.norm(image - reference) / np.linalg.norm(reference)),
+                    "rel_mse": rel_mse(image, reference),
+                }
+            )
     top = max(a.budgets)
     learned_path = folder / f"learned-native-{top:g}s.exr"
     poly_path = folder / f"volpath-poly-native-{top:g}s.exr"
@@ -162,6 +183,7 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
     }
     return {
         "scene": scene_name,
+        "fixed_spp": fixed,
         "learned_vs_poly": learned_vs_poly,
         "resolution": a.res,
         "reference": {
@@ -265,6 +287,13 @@ def tables(results: list[dict]) -> str:
                 out.append(f"| {label} | not reached (bias) | - |")
             else:
                 out.append(f"| {label} | {t:.2f} | {t_volpath / t:.1f}x |")
+        if scene.get("fixed_spp"):
+            out.append(f"At {scene['fixed_spp'][0]['spp']} spp (the paper's Fig. 10 budget), relative L2 error:\n")
+            out.append("| method | relative L2 | relMSE | render s |")
+            out.append("|---|---|---|---|")
+            for f in scene["fixed_spp"]:
+                out.append(f"| {f['method']} | {f['rel_l2']:.3f} | {f['rel_mse']:.2e} | {f['seconds']:.1f} |")
+            out.append("")
         if "learned_vs_poly" in scene:
             lp = scene["learned_vs_poly"]
             out.append(
@@ -283,6 +312,8 @@ def main() -> None:
     parser.add_argument("--map-budget", type=float, default=8)
     parser.add_argument("--res", type=int, nargs=2, default=[160, 120])
     parser.add_argument("--reference-spp", type=int, default=512)
+    parser.add_argument("--fixed-spp", type=int, default=256)
+    parser.add_argument("--fixed-spp-scenes", nargs="*", default=["taper"])
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "eval")
     parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "error_time.json")
     a = parser.parse_args()
