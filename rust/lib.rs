@@ -13,6 +13,7 @@ pub mod inference;
 pub mod io;
 pub mod medium;
 pub mod render;
+pub mod stress;
 pub mod trace;
 pub mod volpath;
 

@@ -256,7 +256,12 @@ fn tiny_scene_matches_stored_references() {
         for (i, (&(g, se), &(r, _))) in got.iter().zip(&want).enumerate() {
             let tolerance = 5.0 * se + 0.02 * r;
             worst = worst.max((g - r).abs() / tolerance.max(1e-9));
-            assert!((g - r).abs() <= tolerance, "{method}: block {} channel {}: {g} vs reference {r} (tolerance {tolerance})", i / 3, i % 3);
+            assert!(
+                (g - r).abs() <= tolerance,
+                "{method}: block {} channel {}: {g} vs reference {r} (tolerance {tolerance})",
+                i / 3,
+                i % 3
+            );
         }
         eprintln!("{method}: worst block at {worst:.2} of its tolerance");
     }

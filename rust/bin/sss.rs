@@ -32,6 +32,81 @@ enum Command {
     BenchInfer(BenchInferArgs),
     /// (Re)write the project's glTF scenes (.gltf + .bin) into a folder.
     Scenes(ScenesArgs),
+    /// Numerical-stability sweep of every method in a white furnace; fails on
+    /// any non-finite value or energy gain.
+    Stress(StressArgs),
+}
+
+#[derive(Args)]
+struct StressArgs {
+    /// The reduced sweep (the one the test runs).
+    #[arg(long)]
+    reduced: bool,
+    /// Model directory of the `learned` method.
+    #[arg(long, default_value = "models")]
+    model: PathBuf,
+    /// JSON report.
+    #[arg(long, default_value = "bench/results/stress.json")]
+    out: PathBuf,
+    /// Markdown table.
+    #[arg(long, default_value = "bench/results/stress.md")]
+    markdown: PathBuf,
+    /// Run only the cells whose label contains this (e.g. `scale`, `random 7`).
+    #[arg(long)]
+    cells: Option<String>,
+    /// Samples per pixel of every run, instead of each cell's own choice.
+    #[arg(long)]
+    spp: Option<u32>,
+}
+
+fn stress(args: &StressArgs) -> Result<()> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    use sss::render::Method;
+    let mut cells = sss::stress::sweep(args.reduced);
+    if let Some(filter) = &args.cells {
+        cells.retain(|c| c.label.contains(filter.as_str()));
+    }
+    let bar = ProgressBar::new((cells.len() * Method::ALL.len()) as u64).with_style(
+        ProgressStyle::with_template("stress {bar:40} {pos}/{len} runs {msg} eta {eta}").expect("valid template"),
+    );
+    let mut reports = Vec::with_capacity(cells.len() * Method::ALL.len());
+    for cell in &cells {
+        for method in Method::ALL {
+            bar.set_message(format!("{} {method}", cell.label));
+            let report =
+                bar.suspend(|| sss::stress::run_cell(cell, method, args.spp.unwrap_or(cell.spp(method)), &args.model))?;
+            if !report.passed() {
+                bar.println(format!(
+                    "FAIL {} {method}: {} non-finite, {} energy gains",
+                    cell.label,
+                    report.non_finite(),
+                    report.check.energy_gains
+                ));
+            }
+            reports.push(report);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let json = sss::stress::json(&reports).to_string();
+    sss::io::write_atomically(&args.out, |tmp| {
+        std::fs::write(tmp, &json).map_err(|e| Error::io(tmp, e))
+    })?;
+    let table = sss::stress::markdown(&reports);
+    sss::io::write_atomically(&args.markdown, |tmp| {
+        std::fs::write(tmp, &table).map_err(|e| Error::io(tmp, e))
+    })?;
+    let summary = sss::stress::Summary::new(&reports);
+    println!("{}", summary.line());
+    println!("wrote {} and {}", args.out.display(), args.markdown.display());
+    if summary.passed() {
+        Ok(())
+    } else {
+        Err(Error::Other(format!(
+            "stress: {} non-finite values and {} energy gains",
+            summary.non_finite, summary.energy_gains
+        )))
+    }
 }
 
 #[derive(Args)]
@@ -526,6 +601,7 @@ fn main() -> ExitCode {
         Command::GenData(args) => gen_data(args),
         Command::BenchInfer(args) => bench_infer(args),
         Command::Scenes(args) => scenes(args),
+        Command::Stress(args) => stress(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

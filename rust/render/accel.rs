@@ -28,7 +28,8 @@ pub struct SceneGeometry {
     /// First face of each object in `mesh`, plus the total at the end.
     face_offsets: Vec<u32>,
     /// Distance a spawned ray's origin is pushed off the surface: well above the
-    /// f32 error of intersection points (~6e-8 of the largest coordinate).
+    /// f32 error of intersection points (~6e-8 of the largest coordinate), and
+    /// relative only, so that it stays as small against a tiny scene as a large one.
     pub epsilon: f32,
 }
 
@@ -52,7 +53,7 @@ impl SceneGeometry {
         }
         let bvh = Bvh::new(&mesh);
         let (lo, hi) = bvh.bounds();
-        let epsilon = 1e-5 * (1.0 + lo.abs().max(hi.abs()).max_element());
+        let epsilon = 1e-5 * lo.abs().max(hi.abs()).max_element();
         SceneGeometry {
             mesh,
             bvh,

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 
 use crate::error::{Error, Result};
 use crate::io::write_atomically;
@@ -14,6 +14,9 @@ pub struct Film {
     pub width: u32,
     pub height: u32,
     sum: Vec<Vec3>,
+    /// Sums of squared per-pass values (f64: the variance is their difference
+    /// from the squared mean), kept by [`Film::add_pass`].
+    sum_sq: Vec<DVec3>,
     /// Samples per pixel added so far (every pixel gets the same count).
     pub spp: u32,
 }
@@ -24,8 +27,38 @@ impl Film {
             width,
             height,
             sum: vec![Vec3::ZERO; (width * height) as usize],
+            sum_sq: vec![DVec3::ZERO; (width * height) as usize],
             spp: 0,
         }
+    }
+
+    /// Adds `pass`, one sample per pixel, as the next sample of every pixel,
+    /// and clears it for the next pass.
+    pub fn add_pass(&mut self, pass: &mut Film) {
+        for ((sum, sum_sq), value) in self.sum.iter_mut().zip(&mut self.sum_sq).zip(&mut pass.sum) {
+            *sum += *value;
+            *sum_sq += value.as_dvec3() * value.as_dvec3();
+            *value = Vec3::ZERO;
+        }
+        self.spp += 1;
+    }
+
+    /// The standard error of each pixel's mean, from the spread of the samples
+    /// added by [`Film::add_pass`] (zero below two samples).
+    pub fn standard_errors(&self) -> Vec<Vec3> {
+        let n = f64::from(self.spp);
+        if self.spp < 2 {
+            return vec![Vec3::ZERO; self.sum.len()];
+        }
+        self.sum
+            .iter()
+            .zip(&self.sum_sq)
+            .map(|(&sum, &sum_sq)| {
+                let mean = sum.as_dvec3() / n;
+                let variance = (sum_sq / n - mean * mean).max(DVec3::ZERO) * (n / (n - 1.0));
+                (variance / n).map(f64::sqrt).as_vec3()
+            })
+            .collect()
     }
 
     pub fn add(&mut self, pixel: u32, radiance: Vec3) {
@@ -132,5 +165,22 @@ mod tests {
         assert_eq!(png.get_pixel(0, 0).0, [137, 188, 255]);
         assert_eq!(png.get_pixel(1, 0).0, [0, 0, 0]);
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn passes_give_the_mean_and_its_standard_error() {
+        let mut film = Film::new(2, 1);
+        let mut pass = Film::new(2, 1);
+        for value in [1.0, 2.0, 3.0, 6.0] {
+            pass.add(0, Vec3::splat(value));
+            pass.add(1, Vec3::ONE);
+            film.add_pass(&mut pass);
+        }
+        assert_eq!(film.spp, 4);
+        assert_eq!(film.pixels(), vec![Vec3::splat(3.0), Vec3::ONE]);
+        // Sample variance 14/3 over 4 samples.
+        let se = film.standard_errors();
+        assert!((se[0].x - (14.0f32 / 12.0).sqrt()).abs() < 1e-6, "{}", se[0]);
+        assert_eq!(se[1], Vec3::ZERO);
     }
 }

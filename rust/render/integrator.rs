@@ -182,6 +182,11 @@ impl<'a> Renderer<'a> {
         })
     }
 
+    /// The subsurface stage: what its precompute found and which materials it clamped.
+    pub fn subsurface(&self) -> &Subsurface {
+        &self.tracer.subsurface
+    }
+
     /// Renders until the sample count or the time budget is reached.
     pub fn render(&mut self) -> Result<(Film, RenderStats)> {
         let options = self.options.clone();
@@ -201,14 +206,16 @@ impl<'a> Renderer<'a> {
         );
         let start = Instant::now();
         let limit = options.spp.unwrap_or(u32::MAX);
+        // Each pass lands on its own film first, so the film keeps per-pixel variances.
+        let mut pass = Film::new(options.width, options.height);
         while film.spp < limit {
             if let Some(budget) = options.time_budget {
                 if film.spp > 0 && start.elapsed() >= budget {
                     break;
                 }
             }
-            self.pass(film.spp, &mut film, &mut stats.sss)?;
-            film.spp += 1;
+            self.pass(film.spp, &mut pass, &mut stats.sss)?;
+            film.add_pass(&mut pass);
             bar.inc(1);
         }
         bar.finish_and_clear();

@@ -27,7 +27,7 @@ use super::bsdf::ExitLobe;
 use super::sampling::standard_normals;
 use super::scene::{Scene, Surface};
 use crate::dataset::FEATURES;
-use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, VertexDescriptors, N_COEFFS};
+use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
@@ -127,6 +127,9 @@ impl SssObject {
 pub struct Subsurface {
     pub method: Method,
     objects: Vec<Option<SssObject>>,
+    /// Materials whose g or eta the model sees clamped to its training range
+    /// (`learned` only), each named once.
+    pub clamped: Vec<String>,
 }
 
 /// Cost and quality counters of the subsurface stage.
@@ -189,6 +192,7 @@ impl Subsurface {
     /// Objects of other materials get nothing.
     pub fn new(scene: &Scene, method: Method, seed: u64) -> Result<Self> {
         let mut objects = Vec::with_capacity(scene.objects.len());
+        let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
         for object in &scene.objects {
             let material = &scene.materials[object.material];
@@ -206,6 +210,7 @@ impl Subsurface {
                 && !warned[object.material]
             {
                 warned[object.material] = true;
+                clamped.push(material.name.clone());
                 eprintln!(
                     "warning: material '{}': g = {}, eta = {} outside the model's training range \
                      (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
@@ -247,7 +252,22 @@ impl Subsurface {
                 projection_range: (hi - lo).length(),
             }));
         }
-        Ok(Subsurface { method, objects })
+        Ok(Subsurface {
+            method,
+            objects,
+            clamped,
+        })
+    }
+
+    /// The descriptor precompute of every channel of every object (empty unless
+    /// the method needs descriptors): their fit quality and conditioning.
+    pub fn precompute_stats(&self) -> Vec<PrecomputeStats> {
+        self.objects
+            .iter()
+            .flatten()
+            .flat_map(|o| &o.channels)
+            .filter_map(|c| c.descriptors.as_ref().map(|d| d.stats))
+            .collect()
     }
 
     pub fn object(&self, index: usize) -> Option<&SssObject> {

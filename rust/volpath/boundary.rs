@@ -125,7 +125,8 @@ pub struct MeshBoundary<'a> {
     bvh: &'a Bvh,
     /// Offset from a hit point into the medium. Ray/triangle results carry f32
     /// error relative to the vertex magnitudes (~6e-8 of the largest coordinate),
-    /// so the offset is 1e-5 of that: clear of the error with a wide margin.
+    /// so the offset is 1e-5 of that: clear of the error with a wide margin. No
+    /// absolute floor: on a 1e-3 object one would exceed the mean free path.
     epsilon: f64,
 }
 
@@ -136,7 +137,7 @@ impl<'a> MeshBoundary<'a> {
         MeshBoundary {
             mesh,
             bvh,
-            epsilon: 1e-5 * (1.0 + magnitude),
+            epsilon: 1e-5 * magnitude,
         }
     }
 

@@ -1,0 +1,85 @@
+//! The stress suite as a test: the reduced sweep for every method has no
+//! non-finite value and no energy gain, and the furnace check flags a film
+//! that does gain energy (so the first test can fail).
+
+use std::path::PathBuf;
+
+use glam::Vec3;
+use sss::render::Method;
+use sss::stress::{furnace_check, run_cell, sweep, Summary, GAIN_SIGMAS};
+
+fn model_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
+}
+
+#[test]
+fn reduced_sweep_is_finite_without_energy_gain() {
+    let cells = sweep(true);
+    assert!((20..=30).contains(&cells.len()), "{} cells", cells.len());
+    let mut reports = Vec::new();
+    for cell in &cells {
+        for method in Method::ALL {
+            let report = run_cell(cell, method, cell.spp(method), &model_dir()).unwrap();
+            assert!(report.spp >= 2, "per-pixel standard errors need two passes");
+            if !report.passed() {
+                eprintln!("FAIL {cell:?} {method}: {report:?}");
+            }
+            reports.push(report);
+        }
+    }
+    let summary = Summary::new(&reports);
+    eprintln!("{}", summary.line());
+    // The diagnostics exist where they should.
+    for r in &reports {
+        let descriptors = matches!(r.method, "learned" | "volpath-poly");
+        assert_eq!(r.condition.is_some(), descriptors, "{}: condition", r.method);
+        assert!(r.miss_rate.is_none_or(|m| (0.0..=1.0).contains(&m)), "{}", r.method);
+        assert!(!r.clamped || r.method == "learned", "{}: clamped", r.method);
+    }
+    assert!(
+        reports.iter().any(|r| r.clamped),
+        "g = 0.99 and eta = 2 are outside the training range"
+    );
+    assert_eq!(summary.non_finite, 0, "{}", summary.line());
+    assert_eq!(summary.energy_gains, 0, "{}", summary.line());
+}
+
+/// A synthetic furnace image: 36 pixels at `value` with standard error `se`.
+fn film(value: f32, se: f32) -> (Vec<Vec3>, Vec<Vec3>) {
+    (vec![Vec3::splat(value); 36], vec![Vec3::splat(se); 36])
+}
+
+#[test]
+fn furnace_check_flags_gains_and_non_finite_pixels() {
+    // At the bound, or one pixel above it within noise: no gain.
+    let (p, e) = film(1.0, 0.0);
+    assert_eq!(furnace_check(&p, &e, 1.0).energy_gains, 0);
+    let (mut p, e) = film(0.9, 0.01);
+    p[3] = Vec3::splat(1.02);
+    let check = furnace_check(&p, &e, 1.0);
+    assert_eq!(check.energy_gains, 0, "{check:?}");
+    // Every pixel 2 sigma above: no single pixel is a gain, but the image mean
+    // (36 pixels: 12 sigma) is, once per channel.
+    let (p, e) = film(1.02, 0.01);
+    let check = furnace_check(&p, &e, 1.0);
+    assert_eq!(check.energy_gains, 3, "{check:?}");
+    assert_eq!(check.mean, f64::from(1.02f32));
+    // One pixel far above: that pixel's three channels.
+    let (mut p, e) = film(0.9, 0.01);
+    p[7] = Vec3::splat(1.0 + 0.01 * (GAIN_SIGMAS as f32 + 1.0) + 0.002);
+    let check = furnace_check(&p, &e, 1.0);
+    assert_eq!(check.energy_gains, 3, "{check:?}");
+    assert!(check.max_pixel > 1.0);
+    // A film of pixels well above 1 everywhere: every pixel channel plus the means.
+    let (p, e) = film(1.5, 0.01);
+    assert_eq!(furnace_check(&p, &e, 1.0).energy_gains, 36 * 3 + 3);
+    // NaN and Inf pixels, and an infinite standard error, are counted, not averaged.
+    let (mut p, mut e) = film(0.5, 0.01);
+    p[0].x = f32::NAN;
+    p[1].y = f32::INFINITY;
+    e[2].z = f32::INFINITY;
+    let check = furnace_check(&p, &e, 1.0);
+    assert_eq!(check.non_finite, 3);
+    assert_eq!(check.energy_gains, 0);
+    assert_eq!(check.mean, f64::from(0.5f32));
+}
