@@ -42,7 +42,7 @@ pub const GAIN_SLACK: f64 = 1e-3;
 const ENVIRONMENT: f32 = 1.0;
 
 /// Seed of the random combinations of the sweep.
-const SWEEP_SEED: u64 = 0x57e5_5;
+const SWEEP_SEED: u64 = 2019;
 
 /// Random combinations added to the one-axis cells: full and reduced sweeps.
 const RANDOM_FULL: usize = 122;

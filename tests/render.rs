@@ -215,11 +215,11 @@ fn block_means(pixels: &[Vec3], width: usize, height: usize, block: usize) -> Ve
     let mut out = Vec::new();
     for by in (0..height).step_by(block) {
         for bx in (0..width).step_by(block) {
+            let block_pixels: Vec<Vec3> = (by..(by + block).min(height))
+                .flat_map(|y| (bx..(bx + block).min(width)).map(move |x| pixels[y * width + x]))
+                .collect();
             for c in 0..3 {
-                let values: Vec<f64> = (by..(by + block).min(height))
-                    .flat_map(|y| (bx..(bx + block).min(width)).map(move |x| (x, y)))
-                    .map(|(x, y)| f64::from(pixels[y * width + x][c]))
-                    .collect();
+                let values: Vec<f64> = block_pixels.iter().map(|p| f64::from(p[c])).collect();
                 let n = values.len() as f64;
                 let mean = values.iter().sum::<f64>() / n;
                 let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
