@@ -457,14 +457,14 @@ pub fn markdown(reports: &[CellReport]) -> String {
         Summary::new(reports).line()
     );
     out += "| cell | shape | scale | sigma_t | albedo | g | eta | theta | method | spp | NaN/Inf | gains \
-            | mean +- SE | max pixel | miss rate | condition | clamped | s |\n";
-    out += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+            | mean +- SE | max pixel | miss rate | walk failures | condition | sparse fits | clamped | s |\n";
+    out += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     let optional = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map_or("-".into(), f);
     for r in reports {
         let c = &r.cell;
         out += &format!(
             "| {} | {} | {:e} | {:.3e} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {:.4} +- {:.4} | {:.4} \
-             | {} | {} | {} | {:.2} |\n",
+             | {} | {} | {} | {} | {} | {:.2} |\n",
             c.label,
             c.shape.name(),
             c.scale,
@@ -481,7 +481,9 @@ pub fn markdown(reports: &[CellReport]) -> String {
             r.check.mean_se,
             r.check.max_pixel,
             optional(r.miss_rate, &|m| format!("{m:.4}")),
+            r.walk_failures,
             optional(r.condition, &|k| format!("{k:.2e}")),
+            r.sparse_fits.map_or("-".into(), |n| n.to_string()),
             if r.clamped { "yes" } else { "" },
             r.seconds,
         );

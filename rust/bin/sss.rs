@@ -76,12 +76,15 @@ fn stress(args: &StressArgs) -> Result<()> {
             let report =
                 bar.suspend(|| sss::stress::run_cell(cell, method, args.spp.unwrap_or(cell.spp(method)), &args.model))?;
             if !report.passed() {
-                bar.println(format!(
-                    "FAIL {} {method}: {} non-finite, {} energy gains",
-                    cell.label,
-                    report.non_finite(),
-                    report.check.energy_gains
-                ));
+                // Not bar.println: a hidden bar (no terminal) drops its lines.
+                bar.suspend(|| {
+                    eprintln!(
+                        "FAIL {} {method}: {} non-finite, {} energy gains",
+                        cell.label,
+                        report.non_finite(),
+                        report.check.energy_gains
+                    )
+                });
             }
             reports.push(report);
             bar.inc(1);

@@ -390,7 +390,8 @@ impl Subsurface {
     fn resolve_poly(&self, queries: &mut [Query], stats: &mut SssStats) -> Result<Vec<Exit>> {
         let start = Instant::now();
         let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
-        let walks: Vec<Option<DVec3>> = queries
+        // Each walk's exit, or None and whether the walk failed (capped or leaked).
+        let walks: Vec<(Option<DVec3>, bool)> = queries
             .par_iter_mut()
             .zip(&locals)
             .map(|(q, &(_, poly))| {
@@ -402,21 +403,23 @@ impl Subsurface {
                 let boundary = PolyBoundary { poly };
                 for _ in 0..POLY_ATTEMPTS {
                     match trace_path(&boundary, &walk, DVec3::Z * 1e-9, DVec3::Z, &mut q.rng) {
-                        PathOutcome::Exit { position, .. } => return Some(position),
+                        PathOutcome::Exit { position, .. } => return (Some(position), false),
                         PathOutcome::Unscattered { .. } => continue,
-                        _ => return None,
+                        PathOutcome::Absorbed { .. } => return (None, false),
+                        PathOutcome::Capped | PathOutcome::Leaked => return (None, true),
                     }
                 }
-                None
+                (None, false)
             })
             .collect();
         stats.walks += start.elapsed();
+        stats.walk_failures += walks.iter().filter(|(_, failed)| *failed).count() as u64;
         let start = Instant::now();
         let exits: Vec<(Exit, bool)> = queries
             .par_iter()
             .zip(&locals)
             .zip(walks)
-            .map(|((q, local_frame), local)| match local {
+            .map(|((q, local_frame), (local, _))| match local {
                 None => (Exit::Lost, false),
                 Some(local) => match self.project_local(q, local_frame, local) {
                     Some((point, normal)) => (
