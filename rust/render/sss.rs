@@ -26,7 +26,7 @@ use super::bsdf::ExitLobe;
 use super::sampling::standard_normals;
 use super::scene::{Scene, Surface};
 use crate::dataset::FEATURES;
-use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, VertexDescriptors, N_COEFFS};
+use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
@@ -114,6 +114,9 @@ impl SssObject {
 pub struct Subsurface {
     pub method: Method,
     objects: Vec<Option<SssObject>>,
+    /// Materials whose g or eta the model sees clamped to its training range
+    /// (`learned` only), each named once.
+    pub clamped: Vec<String>,
 }
 
 /// Cost and quality counters of the subsurface stage.
@@ -176,6 +179,7 @@ impl Subsurface {
     /// Objects of other materials get nothing.
     pub fn new(scene: &Scene, method: Method, seed: u64) -> Result<Self> {
         let mut objects = Vec::with_capacity(scene.objects.len());
+        let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
         for object in &scene.objects {
             let material = &scene.materials[object.material];
@@ -193,6 +197,7 @@ impl Subsurface {
                 && !warned[object.material]
             {
                 warned[object.material] = true;
+                clamped.push(material.name.clone());
                 eprintln!(
                     "warning: material '{}': g = {}, eta = {} outside the model's training range \
                      (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
@@ -234,7 +239,22 @@ impl Subsurface {
                 projection_range: (hi - lo).length(),
             }));
         }
-        Ok(Subsurface { method, objects })
+        Ok(Subsurface {
+            method,
+            objects,
+            clamped,
+        })
+    }
+
+    /// The descriptor precompute of every channel of every object (empty unless
+    /// the method needs descriptors): their fit quality and conditioning.
+    pub fn precompute_stats(&self) -> Vec<PrecomputeStats> {
+        self.objects
+            .iter()
+            .flatten()
+            .flat_map(|o| &o.channels)
+            .filter_map(|c| c.descriptors.as_ref().map(|d| d.stats))
+            .collect()
     }
 
     pub fn object(&self, index: usize) -> Option<&SssObject> {
@@ -357,7 +377,8 @@ impl Subsurface {
     fn resolve_poly(&self, queries: &mut [Query], stats: &mut SssStats) -> Result<Vec<Exit>> {
         let start = Instant::now();
         let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
-        let walks: Vec<Option<DVec3>> = queries
+        // Each walk's exit, or None and whether the walk failed (capped or leaked).
+        let walks: Vec<(Option<DVec3>, bool)> = queries
             .par_iter_mut()
             .zip(&locals)
             .map(|(q, &(_, poly))| {
@@ -369,21 +390,23 @@ impl Subsurface {
                 let boundary = PolyBoundary { poly };
                 for _ in 0..POLY_ATTEMPTS {
                     match trace_path(&boundary, &walk, DVec3::Z * 1e-9, DVec3::Z, &mut q.rng) {
-                        PathOutcome::Exit { position, .. } => return Some(position),
+                        PathOutcome::Exit { position, .. } => return (Some(position), false),
                         PathOutcome::Unscattered { .. } => continue,
-                        _ => return None,
+                        PathOutcome::Absorbed { .. } => return (None, false),
+                        PathOutcome::Capped | PathOutcome::Leaked => return (None, true),
                     }
                 }
-                None
+                (None, false)
             })
             .collect();
         stats.walks += start.elapsed();
+        stats.walk_failures += walks.iter().filter(|(_, failed)| *failed).count() as u64;
         let start = Instant::now();
         let exits: Vec<(Exit, bool)> = queries
             .par_iter()
             .zip(&locals)
             .zip(walks)
-            .map(|((q, local_frame), local)| match local {
+            .map(|((q, local_frame), (local, _))| match local {
                 None => (Exit::Lost, false),
                 Some(local) => match self.project_local(q, local_frame, local) {
                     Some((point, normal)) => (
