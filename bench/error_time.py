@@ -196,6 +196,18 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
     }
 
 
+def montage(scene: str, folder: Path, path: Path) -> None:
+    """Top row: the reference and each method at the error-map budget; bottom
+    row: their error maps (see `error_map`), in METHODS order."""
+
+    def png(name: str) -> np.ndarray:
+        return oiio.ImageBuf(str(folder / name)).get_pixels(oiio.FLOAT)[..., :3]
+
+    top = [png("reference.png")] + [png(f"{m}-{b}.png") for m, b in METHODS]
+    bottom = [np.zeros_like(top[0])] + [png(f"error-{m}-{b}.png") for m, b in METHODS]
+    write_png(path, np.concatenate([np.concatenate(top, axis=1), np.concatenate(bottom, axis=1)], axis=0))
+
+
 def plot(results: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -287,6 +299,7 @@ def tables(results: list[dict]) -> str:
                 out.append(f"| {label} | not reached (bias) | - |")
             else:
                 out.append(f"| {label} | {t:.2f} | {t_volpath / t:.1f}x |")
+        out.append("")
         if scene.get("fixed_spp"):
             out.append(f"At {scene['fixed_spp'][0]['spp']} spp (the paper's Fig. 10 budget), relative L2 error:\n")
             out.append("| method | relative L2 | relMSE | render s |")
@@ -333,6 +346,8 @@ def main() -> None:
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(a.json)
     plot(results, a.json.with_suffix(".png"))
+    for scene in a.scenes:
+        montage(scene, a.out / scene, a.json.parent / f"error_maps_{scene}.png")
     markdown = a.json.with_suffix(".md")
     tmp = markdown.with_suffix(".md.tmp")
     tmp.write_text(tables(results) + "\n")
