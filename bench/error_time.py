@@ -3,11 +3,11 @@
     python bench/error_time.py [--scenes default soap taper matrix] [--budgets 1 2 4 8 16]
 
 For each scene:
-1. A converged reference: volpath at --reference-spp, rendered as two halves
-   with different seeds (cached in out/eval/<scene>/reference-{a,b}.exr). The
-   reference is their mean; its own noise is measured from their difference
-   (relMSE(a, b) / 4 is the relMSE of the mean), so it can be compared with
-   the errors it judges.
+1. A converged reference: volpath at --reference-spp, rendered as chunks of
+   256 spp with different seeds (cached in out/eval/<scene>/reference-<i>.exr;
+   raising --reference-spp adds chunks). The reference is their mean; its own
+   noise is measured from their spread (the variance of the mean, as relMSE),
+   so it can be compared with the errors it judges.
 2. Every method (learned with each backend, volpath, volpath-diffuse,
    volpath-poly) at each time budget of the ladder, budgets in the outer loop
    so that machine noise spreads over all methods alike (cached per render).
@@ -34,6 +34,8 @@ import numpy as np
 import OpenImageIO as oiio
 
 ROOT = Path(__file__).resolve().parent.parent
+# Reference spp per independently seeded chunk (the chunks' spread gives the reference's noise).
+REFERENCE_CHUNK = 256
 METHODS = [
     ("learned", "native"),
     ("learned", "onnx"),
@@ -105,18 +107,21 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
     folder = a.out / scene_name
     folder.mkdir(parents=True, exist_ok=True)
     res = ["--res", *map(str, a.res)]
-    half = str(a.reference_spp // 2)
+    chunks = max(2, a.reference_spp // REFERENCE_CHUNK)
     refs = []
-    for tag, seed in (("a", 1000), ("b", 2000)):
+    for i in range(chunks):
         stats = render(
             binary,
             scene,
-            folder / f"reference-{tag}.exr",
-            ["--sss", "volpath", "--spp", half, "--seed", str(seed), *res],
+            folder / f"reference-{i}.exr",
+            ["--sss", "volpath", "--spp", str(REFERENCE_CHUNK), "--seed", str(1000 * (i + 1)), *res],
         )
-        refs.append((read_exr(folder / f"reference-{tag}.exr"), stats))
-    reference = 0.5 * (refs[0][0] + refs[1][0])
-    reference_noise = rel_mse(refs[0][0], refs[1][0]) / 4.0
+        refs.append((read_exr(folder / f"reference-{i}.exr"), stats))
+    stack = np.stack([r[0] for r in refs])
+    reference = stack.mean(axis=0)
+    # The variance of the mean from the spread of the independent chunks.
+    variance_of_mean = stack.var(axis=0, ddof=1) / chunks
+    reference_noise = float(np.mean(variance_of_mean / (reference**2 + 1e-2)))
     write_png(folder / "reference.png", reference ** (1 / 2.2))
 
     runs = []
@@ -187,8 +192,8 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
         "learned_vs_poly": learned_vs_poly,
         "resolution": a.res,
         "reference": {
-            "spp": a.reference_spp,
-            "seconds": refs[0][1]["seconds"] + refs[1][1]["seconds"],
+            "spp": chunks * REFERENCE_CHUNK,
+            "seconds": sum(r[1]["seconds"] for r in refs),
             "rel_mse_noise": reference_noise,
             "commands": [r[1]["command"] for r in refs],
         },
@@ -269,7 +274,7 @@ def tables(results: list[dict]) -> str:
         out.append(f"### {name}\n")
         out.append(
             f"Reference: volpath, {ref['spp']} spp ({ref['seconds']:.0f} s), its own relMSE "
-            f"{ref['rel_mse_noise']:.2e} (from its two halves). Errors below are measured relMSE minus that "
+            f"{ref['rel_mse_noise']:.2e} (from the spread of its {ref['spp'] // REFERENCE_CHUNK} seeded chunks). Errors below are measured relMSE minus that "
             "noise (unbiased, since the reference's noise is independent of the image judged); the JSON "
             "keeps both.\n"
         )

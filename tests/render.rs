@@ -266,3 +266,31 @@ fn tiny_scene_matches_stored_references() {
         eprintln!("{method}: worst block at {worst:.2} of its tolerance");
     }
 }
+
+/// Descriptor features beyond the model's training range are clamped (and
+/// counted), not extrapolated: a sphere far smaller than the medium's kernel
+/// has curvature coefficients of many training standard deviations.
+#[test]
+fn out_of_range_descriptors_are_clamped() {
+    let range = sss::inference::ModelFiles::open(&model_dir())
+        .unwrap()
+        .training_range(sss::render::sss::TRAINING_SIGMAS);
+    assert_eq!(range.len(), sss::dataset::FEATURES.len());
+    assert!(range
+        .iter()
+        .all(|&(lo, hi)| lo.is_finite() && hi.is_finite() && lo < hi));
+    let medium = |sigma_t: f64| SubsurfaceMedium {
+        sigma_t: [sigma_t; 3],
+        albedo: [0.9; 3],
+        g: 0.0,
+        eta: 1.0,
+    };
+    let (_, dense) = render(&sphere_scene(medium(20.0), 1.0), options(Method::Learned, 2, 8));
+    assert_eq!(
+        dense.sss.clamped_features, 0,
+        "a unit sphere at sigma_t 20 is inside the range"
+    );
+    let (pixels, thin) = render(&sphere_scene(medium(0.05), 1.0), options(Method::Learned, 2, 8));
+    assert!(thin.sss.clamped_features > 0, "{:?}", thin.sss);
+    assert!(pixels.iter().all(|p| p.is_finite() && p.max_element() <= 1.5));
+}

@@ -146,6 +146,7 @@ fn run(cli: Cli) -> Result<()> {
             "projection_misses": stats.sss.projection_misses,
             "walk_failures": stats.sss.walk_failures,
             "non_finite": stats.sss.non_finite,
+            "clamped_features": stats.sss.clamped_features,
             "exr": exr,
         });
         println!("{json}");

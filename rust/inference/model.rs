@@ -27,6 +27,11 @@ struct Names {
 #[derive(Debug, Deserialize)]
 struct Standardisation {
     initializers: InitializerNames,
+    /// The training split's statistics (also in the graphs' initializers).
+    #[serde(default)]
+    mean: Vec<f64>,
+    #[serde(default)]
+    std: Vec<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -123,6 +128,19 @@ impl ModelFiles {
             dir: dir.to_path_buf(),
             metadata,
         })
+    }
+
+    /// Per raw feature, the interval mean +/- `sigmas` std of the training
+    /// split: inputs beyond it are extrapolation. Unbounded where model.json
+    /// carries no statistics.
+    pub fn training_range(&self, sigmas: f64) -> Vec<(f32, f32)> {
+        let s = &self.metadata.standardization.features;
+        (0..FEATURES.len())
+            .map(|i| match (s.mean.get(i), s.std.get(i)) {
+                (Some(&m), Some(&d)) => ((m - sigmas * d) as f32, (m + sigmas * d) as f32),
+                _ => (f32::NEG_INFINITY, f32::INFINITY),
+            })
+            .collect()
     }
 
     pub fn features_graph(&self) -> PathBuf {

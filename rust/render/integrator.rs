@@ -28,9 +28,9 @@ use super::film::Film;
 use super::light::Lights;
 use super::sampling::power_heuristic;
 use super::scene::{Scene, Surface};
-use super::sss::{Exit, Method, Query, SssStats, Subsurface};
+use super::sss::{Exit, Method, Query, SssStats, Subsurface, TRAINING_SIGMAS};
 use crate::error::Result;
-use crate::inference::{self, BackendChoice, BssrdfModel};
+use crate::inference::{self, BackendChoice, BssrdfModel, ModelFiles};
 use crate::volpath::fresnel::{fresnel_dielectric, reflect, refract};
 
 /// Paths traced together: bounds the memory of a wavefront (about 200 bytes
@@ -159,9 +159,11 @@ impl<'a> Renderer<'a> {
         let start = Instant::now();
         let geometry = SceneGeometry::new(scene);
         let lights = Lights::new(scene, &geometry);
-        let subsurface = Subsurface::new(scene, options.method, options.seed)?;
+        let mut subsurface = Subsurface::new(scene, options.method, options.seed)?;
         let model = if options.method == Method::Learned && !subsurface.is_empty() {
-            Some(inference::load(&options.model, options.backend, options.threads)?)
+            let model = inference::load(&options.model, options.backend, options.threads)?;
+            subsurface.set_training_range(ModelFiles::open(&options.model)?.training_range(TRAINING_SIGMAS));
+            Some(model)
         } else {
             None
         };

@@ -15,6 +15,7 @@
 //! model runs on large batches and the walks spread over all threads.
 
 use std::fmt;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use glam::{DMat3, DVec3, Vec3};
@@ -77,6 +78,11 @@ impl fmt::Display for Method {
 const G_RANGE: (f64, f64) = (0.0, 0.95);
 const ETA_RANGE: (f64, f64) = (1.0, 1.5);
 
+/// Width of the training range of a descriptor coefficient, in standard
+/// deviations of the training split about its mean: wide enough that real
+/// shapes at the trained scales stay inside.
+pub const TRAINING_SIGMAS: f64 = 8.0;
+
 /// Free-flight attempts of the polynomial walk before a query counts as
 /// lost: like the model, PT [poly] is conditioned on scattering at least once.
 const POLY_ATTEMPTS: usize = 16;
@@ -94,6 +100,10 @@ struct Channel {
 
 /// A closed mesh made of a subsurface material, with what its method needs.
 pub struct SssObject {
+    /// The material's name, for the one warning about clamped features.
+    material: String,
+    /// Whether that warning was given.
+    warned: AtomicBool,
     mesh: TriangleMesh,
     /// A BVH of this object alone: walks and projections see no other object.
     bvh: Bvh,
@@ -117,6 +127,9 @@ pub struct Subsurface {
     /// Materials whose g or eta the model sees clamped to its training range
     /// (`learned` only), each named once.
     pub clamped: Vec<String>,
+    /// Per feature, the range the model was trained on (`learned` only; see
+    /// [`Subsurface::set_training_range`]).
+    training_range: Option<Vec<(f32, f32)>>,
 }
 
 /// Cost and quality counters of the subsurface stage.
@@ -128,6 +141,8 @@ pub struct SssStats {
     pub walk_failures: u64,
     /// Non-finite model outputs (treated as lost samples).
     pub non_finite: u64,
+    /// Queries whose descriptor features were clamped to the training range.
+    pub clamped_features: u64,
     pub inference: Duration,
     pub projection: Duration,
     pub walks: Duration,
@@ -139,6 +154,7 @@ impl SssStats {
         self.projection_misses += other.projection_misses;
         self.walk_failures += other.walk_failures;
         self.non_finite += other.non_finite;
+        self.clamped_features += other.clamped_features;
         self.inference += other.inference;
         self.projection += other.projection;
         self.walks += other.walks;
@@ -232,6 +248,8 @@ impl Subsurface {
             }
             let (lo, hi) = object.mesh.bounds();
             objects.push(Some(SssObject {
+                material: material.name.clone(),
+                warned: AtomicBool::new(false),
                 bvh: Bvh::new(&object.mesh),
                 mesh: object.mesh.clone(),
                 channels,
@@ -243,6 +261,7 @@ impl Subsurface {
             method,
             objects,
             clamped,
+            training_range: None,
         })
     }
 
@@ -255,6 +274,13 @@ impl Subsurface {
             .flat_map(|o| &o.channels)
             .filter_map(|c| c.descriptors.as_ref().map(|d| d.stats))
             .collect()
+    }
+
+    /// Bounds the descriptor features the model sees to `range` (one interval
+    /// per feature): a coefficient beyond them is clamped, and the material
+    /// is named in one warning, rather than extrapolated silently.
+    pub fn set_training_range(&mut self, range: Vec<(f32, f32)>) {
+        self.training_range = Some(range);
     }
 
     pub fn object(&self, index: usize) -> Option<&SssObject> {
@@ -322,20 +348,40 @@ impl Subsurface {
         let mut features = vec![0f32; n * FEATURES.len()];
         let mut z = vec![0f32; n * Z];
         let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
+        let clamped_rows = AtomicU64::new(0);
         features
             .par_chunks_exact_mut(FEATURES.len())
             .zip(z.par_chunks_exact_mut(Z))
             .zip(queries.par_iter_mut().zip(&locals))
             .for_each(|((row, z), (q, (_, poly)))| {
-                let (_, channel) = self.channel(q);
+                let (object, channel) = self.channel(q);
                 for (f, c) in row[..N_COEFFS].iter_mut().zip(poly.0) {
                     *f = c as f32;
+                }
+                if let Some(range) = &self.training_range {
+                    let mut clamped = false;
+                    for (f, &(lo, hi)) in row[..N_COEFFS].iter_mut().zip(range) {
+                        let inside = f.clamp(lo, hi);
+                        clamped |= inside != *f;
+                        *f = inside;
+                    }
+                    if clamped {
+                        clamped_rows.fetch_add(1, Ordering::Relaxed);
+                        if !object.warned.swap(true, Ordering::Relaxed) {
+                            eprintln!(
+                                "warning: material '{}': descriptor coefficients beyond the model's training \
+                                 range (mean +/- {TRAINING_SIGMAS} std); clamped",
+                                object.material
+                            );
+                        }
+                    }
                 }
                 row[N_COEFFS..].copy_from_slice(&channel.material_features);
                 let [a, b] = standard_normals(glam::Vec2::new(q.rng.random(), q.rng.random()));
                 let [c, d] = standard_normals(glam::Vec2::new(q.rng.random(), q.rng.random()));
                 z.copy_from_slice(&[a, b, c, d]);
             });
+        stats.clamped_features += clamped_rows.into_inner();
         let start = Instant::now();
         let mut latent = vec![0f32; n * LATENT];
         let mut absorption = vec![0f32; n];
