@@ -107,7 +107,8 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
     folder = a.out / scene_name
     folder.mkdir(parents=True, exist_ok=True)
     res = ["--res", *map(str, a.res)]
-    chunks = max(2, a.reference_spp // REFERENCE_CHUNK)
+    spp = dict(item.split("=") for item in a.reference_spp_for).get(scene_name, a.reference_spp)
+    chunks = max(2, int(spp) // REFERENCE_CHUNK)
     refs = []
     for i in range(chunks):
         stats = render(
@@ -330,6 +331,9 @@ def main() -> None:
     parser.add_argument("--map-budget", type=float, default=8)
     parser.add_argument("--res", type=int, nargs=2, default=[160, 120])
     parser.add_argument("--reference-spp", type=int, default=512)
+    parser.add_argument(
+        "--reference-spp-for", nargs="*", default=[], metavar="SCENE=SPP", help="per-scene reference spp"
+    )
     parser.add_argument("--fixed-spp", type=int, default=256)
     parser.add_argument("--fixed-spp-scenes", nargs="*", default=["taper"])
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "eval")
