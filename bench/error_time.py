@@ -24,33 +24,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
+from common import METHODS, ROOT, machine, release_binary, save_figure, write_json, write_text
 
-ROOT = Path(__file__).resolve().parent.parent
 # Reference spp per independently seeded chunk (the chunks' spread gives the reference's noise).
 REFERENCE_CHUNK = 256
-METHODS = [
-    ("learned", "native"),
-    ("learned", "onnx"),
-    ("volpath", "native"),
-    ("volpath-diffuse", "native"),
-    ("volpath-poly", "native"),
-]
-
-
-def render_binary() -> Path:
-    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    binary = target / "release" / "render"
-    if not binary.exists():
-        subprocess.run(["cargo", "build", "--release", "--bin", "render"], cwd=ROOT, check=True)
-    return binary
 
 
 def read_exr(path: Path) -> np.ndarray:
@@ -89,9 +72,7 @@ def render(binary: Path, scene: Path, out: Path, args: list[str]) -> dict:
         sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
     stats = json.loads(result.stdout.strip().splitlines()[-1])
     stats["command"] = " ".join(command)
-    tmp = stats_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(stats, indent=2) + "\n")
-    tmp.replace(stats_path)
+    write_json(stats_path, stats)
     return stats
 
 
@@ -235,9 +216,7 @@ def plot(results: list[dict], path: Path) -> None:
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    tmp.replace(path)
+    save_figure(fig, path, dpi=120)
 
 
 def bias_and_variance(rows: list[dict], key: str = "rel_mse_corrected") -> tuple[float, float]:
@@ -340,27 +319,22 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "error_time.json")
     a = parser.parse_args()
 
-    binary = render_binary()
+    binary = release_binary("render")
     results = []
     for scene in a.scenes:
         print(f"{scene}: reference and {len(a.budgets)} budgets x {len(METHODS)} methods", flush=True)
         results.append(evaluate_scene(binary, scene, a))
     record = {
         "command": "python bench/error_time.py " + " ".join(sys.argv[1:]),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine(),
         "scenes": results,
     }
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.json.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(a.json)
+    write_json(a.json, record)
     plot(results, a.json.with_suffix(".png"))
     for scene in a.scenes:
         montage(scene, a.out / scene, a.json.parent / f"error_maps_{scene}.png")
     markdown = a.json.with_suffix(".md")
-    tmp = markdown.with_suffix(".md.tmp")
-    tmp.write_text(tables(results) + "\n")
-    tmp.replace(markdown)
+    write_text(markdown, tables(results) + "\n")
     print(f"wrote {a.json}, {a.json.with_suffix('.png')} and {markdown}")
 
 

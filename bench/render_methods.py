@@ -12,28 +12,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-RUNS = [
-    ("learned", "native"),
-    ("learned", "onnx"),
-    ("volpath", "native"),
-    ("volpath-diffuse", "native"),
-    ("volpath-poly", "native"),
-]
-
-
-def render_binary() -> Path:
-    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    binary = target / "release" / "render"
-    if not binary.exists():
-        subprocess.run(["cargo", "build", "--release", "--bin", "render"], cwd=ROOT, check=True)
-    return binary
+from common import METHODS, ROOT, machine, release_binary, write_json
 
 
 def run(binary: Path, scene: str, method: str, backend: str, args: argparse.Namespace, out: Path) -> dict:
@@ -72,21 +55,18 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "render_methods.json")
     args = parser.parse_args()
 
-    binary = render_binary()
-    rows = [run(binary, args.scene, method, backend, args, args.out) for method, backend in RUNS]
+    binary = release_binary("render")
+    rows = [run(binary, args.scene, method, backend, args, args.out) for method, backend in METHODS]
     volpath = next(r for r in rows if r["method"] == "volpath")
     for r in rows:
         r["speedup_vs_volpath"] = volpath["seconds"] / r["seconds"]
 
     record = {
         "command": "python bench/render_methods.py " + " ".join(sys.argv[1:]),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine(),
         "runs": rows,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.json.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(args.json)
+    write_json(args.json, record)
 
     print(f"| method | backend | render s | setup s | samples/s | inference | projection | walks | speed-up vs volpath |")
     print("|---|---|---|---|---|---|---|---|---|")

@@ -15,28 +15,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parent.parent
+from common import ROOT, release_binary, save_figure, write_json
 
 # (optical thickness sigma_t * T, g, theta degrees); albedo 0.99, eta 1.33, T = 1.
 CONFIGS = [(tau, g, theta) for tau in (2.0, 8.0, 32.0) for g in (0.0, 0.9) for theta in (0.0, 60.0)]
 ALBEDO = 0.99
 ETA = 1.33
-
-
-def sss_binary() -> Path:
-    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    binary = target / "release" / "sss"
-    if not binary.exists():
-        subprocess.run(["cargo", "build", "--release", "--bin", "sss"], cwd=ROOT, check=True)
-    return binary
 
 
 def trace(binary: Path, tau: float, g: float, theta: float, paths: int, npy: Path, model: bool) -> dict:
@@ -76,7 +66,7 @@ def main() -> None:
     parser.add_argument("--paths", type=int, default=200_000)
     parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "slabs.json")
     args = parser.parse_args()
-    binary = sss_binary()
+    binary = release_binary("sss")
 
     import matplotlib
 
@@ -125,13 +115,9 @@ def main() -> None:
     fig.suptitle("exit x histograms (fraction of scattered light per bin), slab T = 1", fontsize=10)
     fig.tight_layout()
     png = args.json.with_suffix(".png")
-    tmp_png = png.with_name(png.stem + ".tmp.png")
-    fig.savefig(tmp_png, dpi=110)
-    tmp_png.replace(png)
+    save_figure(fig, png)
     record = {"command": "python bench/slabs.py " + " ".join(sys.argv[1:]), "paths": args.paths, "rows": rows}
-    tmp_json = args.json.with_suffix(".json.tmp")
-    tmp_json.write_text(json.dumps(record, indent=2) + "\n")
-    tmp_json.replace(args.json)
+    write_json(args.json, record)
     print(f"wrote {args.json} and {png}")
 
 

@@ -1,0 +1,51 @@
+"""What the bench scripts share: the project's paths and binaries, the
+method list, and atomic writes (write to a temporary sibling, then rename)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Every (method, backend) the evaluation compares; backends matter only for learned.
+METHODS = [
+    ("learned", "native"),
+    ("learned", "onnx"),
+    ("volpath", "native"),
+    ("volpath-diffuse", "native"),
+    ("volpath-poly", "native"),
+]
+
+
+def release_binary(name: str) -> Path:
+    """The release build of binary `name`, built first if missing."""
+    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    binary = target / "release" / name
+    if not binary.exists():
+        subprocess.run(["cargo", "build", "--release", "--bin", name], cwd=ROOT, check=True)
+    return binary
+
+
+def machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+
+
+def write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def write_json(path: Path, value: object) -> None:
+    write_text(path, json.dumps(value, indent=2) + "\n")
+
+
+def save_figure(fig, path: Path, dpi: int = 110) -> None:
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=dpi)
+    tmp.replace(path)
