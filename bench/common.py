@@ -7,6 +7,7 @@ import json
 import os
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,6 +29,15 @@ def release_binary(name: str) -> Path:
     if not binary.exists():
         subprocess.run(["cargo", "build", "--release", "--bin", name], cwd=ROOT, check=True)
     return binary
+
+
+def run_json(command: list[str]) -> dict:
+    """Runs a `--json` command of the project; its last stdout line, parsed.
+    Exits with the command's stderr when it fails."""
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    if result.returncode != 0:
+        sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
+    return json.loads(result.stdout.strip().splitlines()[-1])
 
 
 def machine() -> str:

@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
-from common import METHODS, ROOT, machine, release_binary, save_figure, write_json, write_text
+from common import METHODS, ROOT, machine, release_binary, run_json, save_figure, write_json, write_text
 
 # Reference spp per independently seeded chunk (the chunks' spread gives the reference's noise).
 REFERENCE_CHUNK = 256
@@ -67,10 +66,7 @@ def render(binary: Path, scene: Path, out: Path, args: list[str]) -> dict:
     if out.exists() and stats_path.exists():
         return json.loads(stats_path.read_text())
     command = [str(binary), str(scene), *args, "--json", "--out", str(out)]
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
-    if result.returncode != 0:
-        sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
-    stats = json.loads(result.stdout.strip().splitlines()[-1])
+    stats = run_json(command)
     stats["command"] = " ".join(command)
     write_json(stats_path, stats)
     return stats

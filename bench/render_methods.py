@@ -11,12 +11,10 @@ README's table). Speed-ups are ratios measured in the same run.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 from pathlib import Path
 
-from common import METHODS, ROOT, machine, release_binary, write_json
+from common import METHODS, ROOT, machine, release_binary, run_json, write_json
 
 
 def run(binary: Path, scene: str, method: str, backend: str, args: argparse.Namespace, out: Path) -> dict:
@@ -39,10 +37,7 @@ def run(binary: Path, scene: str, method: str, backend: str, args: argparse.Name
     ]
     if args.threads:
         command += ["--threads", str(args.threads)]
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
-    if result.returncode != 0:
-        sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return run_json(command)
 
 
 def main() -> None:

@@ -14,14 +14,12 @@ bench/results/slabs.json and bench/results/slabs.png.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, release_binary, save_figure, write_json
+from common import ROOT, release_binary, run_json, save_figure, write_json
 
 # (optical thickness sigma_t * T, g, theta degrees); albedo 0.99, eta 1.33, T = 1.
 CONFIGS = [(tau, g, theta) for tau in (2.0, 8.0, 32.0) for g in (0.0, 0.9) for theta in (0.0, 60.0)]
@@ -55,10 +53,7 @@ def trace(binary: Path, tau: float, g: float, theta: float, paths: int, npy: Pat
     ]
     if model:
         command += ["--model", str(ROOT / "models"), "--backend", "native"]
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
-    if result.returncode != 0:
-        sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return run_json(command)
 
 
 def main() -> None:
