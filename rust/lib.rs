@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod inference;
 pub mod io;
 pub mod medium;
+pub mod random;
 pub mod render;
 pub mod stress;
 pub mod trace;

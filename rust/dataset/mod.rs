@@ -21,8 +21,7 @@ use std::time::Instant;
 
 use glam::{DMat3, DVec3};
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64Mcg;
+use rand::Rng;
 use rayon::prelude::*;
 
 use crate::descriptor::fit::{fit, FitOptions, PointCloud};
@@ -30,6 +29,7 @@ use crate::descriptor::frame_from_z;
 use crate::error::{Error, Result};
 use crate::geometry::{SurfaceSampler, TriangleMesh};
 use crate::medium::{mad, reduced_albedo_from_effective, Medium};
+use crate::random::stream;
 use crate::volpath::walk::enter;
 use crate::volpath::{trace_path, PathOutcome, PolyBoundary, WalkMedium};
 
@@ -172,14 +172,7 @@ pub struct TrainingMesh {
     pub validation: bool,
 }
 
-/// A 64-bit mix (SplitMix64's finaliser) keying every random stream by role and index.
-fn stream(seed: u64, role: u64, index: u64) -> Pcg64Mcg {
-    let mut z = seed ^ role.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ index.wrapping_mul(0xd1b5_4a32_d192_ed03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    Pcg64Mcg::seed_from_u64(z ^ (z >> 31))
-}
-
+/// Roles of the random streams ([`stream`]), keyed with the instance or config index.
 const ROLE_INSTANCE: u64 = 1;
 const ROLE_CONFIG: u64 = 2;
 const ROLE_CLOUD: u64 = 3;

@@ -73,7 +73,14 @@ impl Film {
 
     /// Writes linear RGB as a 32-bit float EXR, atomically.
     pub fn write_exr(&self, path: &Path) -> Result<()> {
-        write_exr(path, self.width, self.height, &self.pixels())
+        let pixels = self.pixels();
+        write_atomically(path, |tmp| {
+            exr::prelude::write_rgb_file(tmp, self.width as usize, self.height as usize, |x, y| {
+                let p = pixels[y * self.width as usize + x];
+                (p.x, p.y, p.z)
+            })
+            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+        })
     }
 
     /// Writes an 8-bit sRGB PNG (clamped, no tone mapping), atomically.
@@ -95,17 +102,6 @@ impl Film {
             .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
         })
     }
-}
-
-/// Writes `pixels` (row-major linear RGB) as a float EXR, atomically.
-pub fn write_exr(path: &Path, width: u32, height: u32, pixels: &[Vec3]) -> Result<()> {
-    write_atomically(path, |tmp| {
-        exr::prelude::write_rgb_file(tmp, width as usize, height as usize, |x, y| {
-            let p = pixels[y * width as usize + x];
-            (p.x, p.y, p.z)
-        })
-        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
-    })
 }
 
 /// Reads a linear RGB EXR (its first RGBA layer) as row-major pixels.

@@ -31,6 +31,7 @@ use super::scene::{Scene, Surface};
 use super::sss::{Exit, Method, Query, SssStats, Subsurface, TRAINING_SIGMAS};
 use crate::error::Result;
 use crate::inference::{self, BackendChoice, BssrdfModel, ModelFiles};
+use crate::random::stream;
 use crate::volpath::fresnel::{fresnel_dielectric, reflect, refract};
 
 /// Paths traced together: bounds the memory of a wavefront (about 200 bytes
@@ -277,23 +278,13 @@ impl<'a> Renderer<'a> {
     }
 }
 
-/// SplitMix64's finaliser over (seed, pixel, sample): one stream per path.
-fn path_rng(seed: u64, pixel: u32, sample: u32) -> Pcg64Mcg {
-    let mut z = seed
-        ^ u64::from(pixel).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        ^ u64::from(sample).wrapping_mul(0xd1b5_4a32_d192_ed03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    Pcg64Mcg::seed_from_u64(z ^ (z >> 31))
-}
-
 fn uniform2(rng: &mut Pcg64Mcg) -> Vec2 {
     Vec2::new(rng.random(), rng.random())
 }
 
 impl Tracer<'_> {
     fn camera_path(&self, pixel: u32, sample: u32) -> Path {
-        let mut rng = path_rng(self.seed, pixel, sample);
+        let mut rng = stream(self.seed, u64::from(pixel), u64::from(sample));
         let width = self.camera.width();
         let (origin, direction) = self.camera.ray([pixel % width, pixel / width], uniform2(&mut rng));
         Path {

@@ -47,28 +47,26 @@ enum Light {
     Punctual(PunctualLight),
 }
 
-/// The environment as a light.
-enum EnvironmentLight {
-    Constant(Vec3),
-    Map {
-        width: usize,
-        height: usize,
-        texels: Vec<Vec3>,
-        strength: f32,
-        /// Texel luminance times sin(theta): the map's radiance over the sphere.
-        distribution: Distribution2D,
-    },
+/// The environment as a light: what it emits, and for a map the density
+/// directions are drawn from (texel luminance times sin(theta)); a constant
+/// environment is sampled uniformly.
+struct EnvironmentLight {
+    environment: Environment,
+    distribution: Option<Distribution2D>,
 }
 
 impl EnvironmentLight {
+    /// None when the environment emits nothing.
     fn new(environment: &Environment) -> Option<Self> {
-        match environment {
-            Environment::Constant(c) => (c.max_element() > 0.0).then_some(EnvironmentLight::Constant(*c)),
+        let distribution = match environment {
+            Environment::Constant(c) => {
+                if c.max_element() <= 0.0 {
+                    return None;
+                }
+                None
+            }
             Environment::Map {
-                width,
-                height,
-                texels,
-                strength,
+                width, height, texels, ..
             } => {
                 let weights: Vec<f32> = texels
                     .iter()
@@ -78,83 +76,60 @@ impl EnvironmentLight {
                         luminance(t) * theta.sin()
                     })
                     .collect();
-                let distribution = Distribution2D::new(&weights, *width, *height)?;
-                Some(EnvironmentLight::Map {
-                    width: *width,
-                    height: *height,
-                    texels: texels.clone(),
-                    strength: *strength,
-                    distribution,
-                })
+                Some(Distribution2D::new(&weights, *width, *height)?)
             }
-        }
-    }
-
-    fn radiance(&self, d: Vec3) -> Vec3 {
-        match self {
-            EnvironmentLight::Constant(c) => *c,
-            EnvironmentLight::Map {
-                width,
-                height,
-                texels,
-                strength,
-                ..
-            } => {
-                let p = direction_to_equirect(d);
-                let x = ((p.x * *width as f32) as usize).min(width - 1);
-                let y = ((p.y * *height as f32) as usize).min(height - 1);
-                texels[y * width + x] * *strength
-            }
-        }
+        };
+        Some(EnvironmentLight {
+            environment: environment.clone(),
+            distribution,
+        })
     }
 
     /// Solid-angle density of [`Self::sample`] for direction `d`.
     fn pdf(&self, d: Vec3) -> f32 {
-        match self {
-            EnvironmentLight::Constant(_) => UNIFORM_SPHERE_PDF,
-            EnvironmentLight::Map { distribution, .. } => {
-                let p = direction_to_equirect(d);
-                let sin_theta = (PI * p.y).sin();
-                if sin_theta <= 0.0 {
-                    0.0
-                } else {
-                    distribution.pdf(p) / (2.0 * PI * PI * sin_theta)
-                }
-            }
+        let Some(distribution) = &self.distribution else {
+            return UNIFORM_SPHERE_PDF;
+        };
+        let p = direction_to_equirect(d);
+        let sin_theta = (PI * p.y).sin();
+        if sin_theta <= 0.0 {
+            0.0
+        } else {
+            distribution.pdf(p) / (2.0 * PI * PI * sin_theta)
         }
     }
 
     fn sample(&self, u: Vec2) -> (Vec3, f32) {
-        match self {
-            EnvironmentLight::Constant(_) => (uniform_sphere(u), UNIFORM_SPHERE_PDF),
-            EnvironmentLight::Map { distribution, .. } => {
-                let (p, map_pdf) = distribution.sample(u);
-                let (d, sin_theta) = equirect_to_direction(p);
-                let pdf = if sin_theta <= 0.0 {
-                    0.0
-                } else {
-                    map_pdf / (2.0 * PI * PI * sin_theta)
-                };
-                (d, pdf)
-            }
-        }
+        let Some(distribution) = &self.distribution else {
+            return (uniform_sphere(u), UNIFORM_SPHERE_PDF);
+        };
+        let (p, map_pdf) = distribution.sample(u);
+        let (d, sin_theta) = equirect_to_direction(p);
+        let pdf = if sin_theta <= 0.0 {
+            0.0
+        } else {
+            map_pdf / (2.0 * PI * PI * sin_theta)
+        };
+        (d, pdf)
     }
 
-    /// Mean radiance over the sphere (for the power estimate).
+    /// Mean luminance over the sphere (for the power estimate).
     fn mean_radiance(&self) -> f32 {
-        match self {
-            EnvironmentLight::Constant(c) => luminance(*c),
-            EnvironmentLight::Map {
-                width,
-                height,
-                strength,
-                distribution,
-                ..
-            } => {
+        match (&self.environment, &self.distribution) {
+            (
+                Environment::Map {
+                    width,
+                    height,
+                    strength,
+                    ..
+                },
+                Some(distribution),
+            ) => {
                 // The weights are luminance * sin(theta); a texel spans
                 // (2 pi / w)(pi / h) sin(theta) of the sphere's 4 pi.
                 distribution.total() as f32 * strength * PI / (2.0 * (width * height) as f32)
             }
+            (environment, _) => luminance(environment.radiance(Vec3::Y)),
         }
     }
 }
@@ -167,13 +142,12 @@ pub struct Lights {
     /// Light index of each emissive face of the merged mesh.
     light_of_face: std::collections::HashMap<usize, usize>,
     environment_index: Option<usize>,
-    /// Radius of the scene's bounding sphere (directional lights and the
-    /// environment deliver power over its cross-section).
-    scene_radius: f32,
 }
 
 impl Lights {
     pub fn new(scene: &Scene, geometry: &SceneGeometry) -> Self {
+        // Directional lights and the environment deliver power over the
+        // cross-section of the scene's bounding sphere.
         let (_, scene_radius) = geometry.bounding_sphere();
         let mut lights = Vec::new();
         let mut power = Vec::new();
@@ -220,13 +194,14 @@ impl Lights {
             environment,
             light_of_face,
             environment_index,
-            scene_radius,
         }
     }
 
     /// Radiance seen along a ray that leaves the scene in direction `d`.
     pub fn environment_radiance(&self, d: Vec3) -> Vec3 {
-        self.environment.as_ref().map_or(Vec3::ZERO, |e| e.radiance(d))
+        self.environment
+            .as_ref()
+            .map_or(Vec3::ZERO, |e| e.environment.radiance(d))
     }
 
     /// The density with which [`Self::sample`] would pick direction `d` toward the environment.
@@ -295,7 +270,7 @@ impl Lights {
                 LightSample {
                     wi,
                     point: None,
-                    radiance: environment.radiance(wi),
+                    radiance: environment.environment.radiance(wi),
                     pdf: select * pdf,
                     delta: false,
                 }
@@ -343,14 +318,6 @@ impl Lights {
             },
         };
         (sample.pdf > 0.0 && sample.radiance.max_element() > 0.0 && sample.wi.is_finite()).then_some(sample)
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.selection.is_none()
-    }
-
-    pub fn scene_radius(&self) -> f32 {
-        self.scene_radius
     }
 }
 

@@ -89,14 +89,6 @@ impl Distribution1D {
         Some(Distribution1D { cdf, pmf, total })
     }
 
-    pub fn len(&self) -> usize {
-        self.pmf.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.pmf.is_empty()
-    }
-
     pub fn total(&self) -> f64 {
         self.total
     }

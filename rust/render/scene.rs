@@ -97,6 +97,26 @@ pub enum Environment {
     },
 }
 
+impl Environment {
+    /// Radiance arriving from unit direction `d` (nearest texel of a map).
+    pub fn radiance(&self, d: Vec3) -> Vec3 {
+        match self {
+            Environment::Constant(c) => *c,
+            Environment::Map {
+                width,
+                height,
+                texels,
+                strength,
+            } => {
+                let p = super::sampling::direction_to_equirect(d);
+                let x = ((p.x * *width as f32) as usize).min(width - 1);
+                let y = ((p.y * *height as f32) as usize).min(height - 1);
+                texels[y * width + x] * *strength
+            }
+        }
+    }
+}
+
 /// KHR_lights_punctual, in radiometric units: glTF's candela and lux are taken
 /// as W/sr and W/m^2 (the renderer has no photometric scale).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -148,19 +148,6 @@ pub struct SssStats {
     pub walks: Duration,
 }
 
-impl SssStats {
-    pub fn add(&mut self, other: &SssStats) {
-        self.queries += other.queries;
-        self.projection_misses += other.projection_misses;
-        self.walk_failures += other.walk_failures;
-        self.non_finite += other.non_finite;
-        self.clamped_features += other.clamped_features;
-        self.inference += other.inference;
-        self.projection += other.projection;
-        self.walks += other.walks;
-    }
-}
-
 /// An entry into a subsurface object, for one channel.
 pub struct Query {
     pub object: usize,

@@ -1,0 +1,14 @@
+//! Counter-based random streams: one independent generator per (seed, a, b),
+//! so that results depend on what is computed, never on which thread or in
+//! which order it runs.
+
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+/// The generator for (seed, a, b), keyed through SplitMix64's finaliser.
+pub fn stream(seed: u64, a: u64, b: u64) -> Pcg64Mcg {
+    let mut z = seed ^ a.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ b.wrapping_mul(0xd1b5_4a32_d192_ed03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    Pcg64Mcg::seed_from_u64(z ^ (z >> 31))
+}
