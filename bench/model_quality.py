@@ -10,6 +10,12 @@ the same distance between the first and second 4096 tracer exits. Absorption:
 mean absolute error against the config's 1024-path estimate.
 
     python bench/model_quality.py --model models --data data/eval-v1 [--out bench/results/model_quality.json]
+    python bench/model_quality.py --checkpoint data/runs/v2/checkpoint.npz --data data/eval-v1 --configs 80
+
+`--plot PNG` draws tracer and model exits of the first configs of each material
+bucket, seen along the incident frame's z (the refracted direction).
+`--checkpoint` samples a training checkpoint in JAX instead (the exported
+graphs compute the same to ~1e-6): for comparing runs before exporting one.
 
 Prints a markdown table per material bucket and shape kind.
 """
@@ -56,31 +62,109 @@ def load_eval_set(data: Path):
             yield dict(zip(columns, row)), features[start], exits[start : start + count]
 
 
+def onnx_sampler(model: Path):
+    """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs."""
+    meta = json.loads((model / "model.json").read_text())
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = os.cpu_count() or 1
+    features_graph = ort.InferenceSession(str(model / meta["graphs"]["features"]["file"]), options)
+    decoder = ort.InferenceSession(str(model / meta["graphs"]["decoder"]["file"]), options)
+
+    def sample(features, z):
+        latent, absorption = features_graph.run(["latent", "absorption"], {"features": features[None, :].astype(np.float32)})
+        exits = decoder.run(["exit"], {"latent": np.repeat(latent, len(z), 0), "z": z})[0]
+        return exits.astype(np.float64), float(absorption[0, 0])
+
+    return sample, meta["latent_z"]
+
+
+def checkpoint_sampler(path: Path):
+    """The same from a training checkpoint, in JAX."""
+    import jax
+    import jax.numpy as jnp
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from jax_train import model as model_lib
+    from jax_train import train as train_lib
+
+    ckpt = train_lib.load_checkpoint(path)
+    stats = {k: np.asarray(v, np.float32) for k, v in ckpt.meta["standardization"].items()}
+
+    @jax.jit
+    def run(features, z):
+        latent = model_lib.feature_net(ckpt.params, (features - stats["feature_mean"]) / stats["feature_std"])
+        absorption = model_lib.absorption_net(ckpt.params, latent)[0, 0]
+        exits = model_lib.decoder(ckpt.params, jnp.repeat(latent, z.shape[0], 0), z)
+        return exits * stats["exit_std"] + stats["exit_mean"], absorption
+
+    def sample(features, z):
+        exits, absorption = run(jnp.asarray(features[None, :], jnp.float32), z)
+        return np.asarray(exits, np.float64), float(absorption)
+
+    return sample, model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).latent_dim
+
+
+def bucket_of(albedo_eff: float, g: float) -> str:
+    return f"{'low' if albedo_eff < 0.5 else 'high'} albedo, {'low' if g < 0.475 else 'high'} g"
+
+
+PLOT_PER_BUCKET = 2
+
+
+def plot_exits(path: Path, shown: list[dict]) -> None:
+    """Rows of configs: tracer exits and model exits projected on the incident frame's xy plane."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from common import save_figure
+
+    columns = 4
+    rows = (len(shown) + columns - 1) // columns
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.3 * rows), squeeze=False)
+    for ax, item in zip(axes.flat, shown):
+        tracer, model, row = item["tracer"], item["model"], item["row"]
+        lim = np.percentile(np.abs(np.concatenate([tracer[:, :2], model[:, :2]])), 98) * 1.1
+        ax.scatter(tracer[:, 0], tracer[:, 1], s=1, alpha=0.25, color="tab:blue", label="tracer", rasterized=True)
+        ax.scatter(model[:, 0], model[:, 1], s=1, alpha=0.25, color="tab:orange", label="model", rasterized=True)
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.set_title(f"a'={row['albedo_eff']:.2f} g={row['g']:.2f}\nED {row['model_distance']:.3f}, "
+                     f"{row['model_distance'] / row['noise_floor']:.0f}x floor", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(shown):]:
+        ax.axis("off")
+    axes.flat[0].legend(loc="upper right", fontsize=7, markerscale=6)
+    fig.suptitle("exits in the scaled incident frame (x, y in sigma_n): polynomial tracer vs model", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, default=Path("models"))
+    parser.add_argument("--checkpoint", type=Path, default=None, help="a training checkpoint instead of --model")
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--configs", type=int, default=None, help="evaluate only the first N configs")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--plot", type=Path, default=None, help="PNG of tracer vs model exits per bucket")
     args = parser.parse_args()
 
-    meta = json.loads((args.model / "model.json").read_text())
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = os.cpu_count() or 1
-    features_graph = ort.InferenceSession(str(args.model / meta["graphs"]["features"]["file"]), options)
-    decoder = ort.InferenceSession(str(args.model / meta["graphs"]["decoder"]["file"]), options)
+    sample, latent_z = checkpoint_sampler(args.checkpoint) if args.checkpoint else onnx_sampler(args.model)
     rng = np.random.default_rng(args.seed)
 
-    rows = []
+    rows, shown = [], []
     for n, (config, features, exits) in enumerate(load_eval_set(args.data)):
         if args.configs is not None and n >= args.configs:
             break
         if len(exits) < 2 * SAMPLES:
             continue  # too few tracer exits for a noise floor (very low albedo)
-        latent, absorption = features_graph.run(["latent", "absorption"], {"features": features[None, :].astype(np.float32)})
-        z = rng.standard_normal((SAMPLES, meta["latent_z"])).astype(np.float32)
-        model = decoder.run(["exit"], {"latent": np.repeat(latent, SAMPLES, 0), "z": z})[0].astype(np.float64)
+        z = rng.standard_normal((SAMPLES, latent_z)).astype(np.float32)
+        model, absorption = sample(features, z)
         a, b = np.asarray(exits[:SAMPLES], np.float64), np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
         aa = mean_distance(a, a)
         rows.append(
@@ -91,9 +175,12 @@ def main() -> None:
                 "g": config["g"],
                 "model_distance": energy_distance(a, model, aa),
                 "noise_floor": energy_distance(a, b, aa),
-                "absorption_error": abs(float(absorption[0, 0]) - config["absorption"]),
+                "absorption_error": abs(absorption - config["absorption"]),
             }
         )
+        if args.plot and sum(bucket_of(r["albedo_eff"], r["g"]) == bucket_of(config["albedo_eff"], config["g"])
+                             for r in rows) <= PLOT_PER_BUCKET:
+            shown.append({"tracer": a, "model": model, "row": rows[-1]})
         print(f"\r{len(rows)} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
 
@@ -110,15 +197,16 @@ def main() -> None:
                summary("procedural (unseen instances)", [r for r in rows if not r["mesh"]])]
     for albedo in ("low", "high"):
         for g in ("low", "high"):
-            buckets.append(summary(f"{albedo} albedo, {g} g", [
-                r for r in rows
-                if (r["albedo_eff"] < 0.5) == (albedo == "low") and (r["g"] < 0.475) == (g == "low")]))
+            name = f"{albedo} albedo, {g} g"
+            buckets.append(summary(name, [r for r in rows if bucket_of(r["albedo_eff"], r["g"]) == name]))
     buckets = [b for b in buckets if b]
     print("| bucket | configs | energy distance | noise floor | ratio | absorption MAE |")
     print("|---|---|---|---|---|---|")
     for b in buckets:
         print(f"| {b['bucket']} | {b['configs']} | {b['energy_distance']:.4f} | {b['noise_floor']:.4f} | "
               f"{b['ratio']:.2f} | {b['absorption_mae']:.4f} |")
+    if args.plot:
+        plot_exits(args.plot, sorted(shown, key=lambda item: bucket_of(item["row"]["albedo_eff"], item["row"]["g"])))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".tmp")

@@ -9,8 +9,12 @@ Loss (Vicini et al. 2019, Eq. 19, with the weights and norms of the authors'
 TensorFlow code rather than the paper's Huber norm)::
 
     L = KL(q(z | x, f) || N(0, I4))              batch mean of the per-sample KL
-      + 100  * MSE(g(f, z), x)                   exits standardised, mean over B x 3
-      + 5000 * MSE(a(f), absorption)             mean over B
+      + w0 * MSE(g(f, z), x)                     exits standardised, mean over B x 3
+      + w1 * MSE(a(f), absorption)               mean over B
+
+with the authors' w0 = 100, w1 = 5000 by default (``--exit-weight``,
+``--absorption-weight``; the shipped model uses w0 = 30, which samples exits
+closer to the tracer's: see jax_train/README.md, "Exit weight").
 
 Optimiser: Adam (optax defaults b1 0.9, b2 0.999, eps 1e-8) after global-norm
 clipping at 100; learning rate lr * 0.8^floor(step / 100k), floored at lr / 8
@@ -686,8 +690,23 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
     p.add_argument(
         "--val-samples", type=int, default=65536, help="validation samples per pass (default 65536)"
     )
+    p.add_argument(
+        "--exit-weight",
+        type=float,
+        default=LossWeights().exit,
+        help="weight w0 of the exit MSE (default 100, the authors')",
+    )
+    p.add_argument(
+        "--absorption-weight",
+        type=float,
+        default=LossWeights().absorption,
+        help="weight w1 of the absorption MSE (default 5000, the authors')",
+    )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     a = p.parse_args(argv)
+    for name in ("exit_weight", "absorption_weight"):
+        if not getattr(a, name) > 0:
+            p.error(f"--{name.replace('_', '-')} must be positive")
     for name in ("steps", "batch", "log_every", "val_every", "decay_steps"):
         if getattr(a, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be positive")
@@ -699,6 +718,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         seed=a.seed,
         resume=a.resume,
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
+        weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         checkpoint_minutes=a.checkpoint_minutes,
         log_every=a.log_every,
         val_every=a.val_every,

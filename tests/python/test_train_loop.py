@@ -136,6 +136,17 @@ def test_resume_refuses_other_settings_and_overwrites(small, tmp_path):
         )
 
 
+def test_loss_weights_from_the_command_line(small, tmp_path):
+    opts = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--exit-weight", "1000"])
+    assert opts.weights == train_lib.LossWeights(kl=1.0, exit=1000.0, absorption=5000.0)
+    with pytest.raises(SystemExit):
+        train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--exit-weight", "0"])
+    out = tmp_path / "run"
+    train_lib.train(options(small, out, 2, batch=64))
+    with pytest.raises(ValueError, match=r"weights\.exit: checkpoint 100\.0, now 1000\.0"):
+        train_lib.train(options(small, out, 4, batch=64, resume=True, weights=opts.weights))
+
+
 def test_checkpoint_with_wrong_shapes_is_refused(small, tmp_path):
     out = tmp_path / "run"
     train_lib.train(options(small, out, 2, batch=64))
