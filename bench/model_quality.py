@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+from common import ROOT, save_figure, write_json
 
 SAMPLES = 4096
 MESH_FAMILY = 7  # configs.npy 'family' of user meshes (after the 7 procedural families)
@@ -79,27 +80,25 @@ def onnx_sampler(model: Path):
 
 
 def checkpoint_sampler(path: Path):
-    """The same from a training checkpoint, in JAX."""
+    """The same from a training checkpoint: export's render-time functions, in JAX."""
     import jax
     import jax.numpy as jnp
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(ROOT))
+    from jax_train import data as data_lib
+    from jax_train import export as export_lib
     from jax_train import model as model_lib
     from jax_train import train as train_lib
 
     ckpt = train_lib.load_checkpoint(path)
-    stats = {k: np.asarray(v, np.float32) for k, v in ckpt.meta["standardization"].items()}
-
-    @jax.jit
-    def run(features, z):
-        latent = model_lib.feature_net(ckpt.params, (features - stats["feature_mean"]) / stats["feature_std"])
-        absorption = model_lib.absorption_net(ckpt.params, latent)[0, 0]
-        exits = model_lib.decoder(ckpt.params, jnp.repeat(latent, z.shape[0], 0), z)
-        return exits * stats["exit_std"] + stats["exit_mean"], absorption
+    arrays = export_lib.graph_params(ckpt.params, data_lib.Standardization.from_json(ckpt.meta["standardization"]))
+    features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
+    decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
 
     def sample(features, z):
-        exits, absorption = run(jnp.asarray(features[None, :], jnp.float32), z)
-        return np.asarray(exits, np.float64), float(absorption)
+        latent, absorption = features_graph(features[None, :].astype(np.float32))
+        exits = decoder(jnp.repeat(latent, len(z), 0), z)
+        return np.asarray(exits, np.float64), float(absorption[0, 0])
 
     return sample, model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).latent_dim
 
@@ -117,9 +116,6 @@ def plot_exits(path: Path, shown: list[dict]) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from common import save_figure
 
     columns = 4
     rows = (len(shown) + columns - 1) // columns
@@ -178,9 +174,9 @@ def main() -> None:
                 "absorption_error": abs(absorption - config["absorption"]),
             }
         )
-        if args.plot and sum(bucket_of(r["albedo_eff"], r["g"]) == bucket_of(config["albedo_eff"], config["g"])
-                             for r in rows) <= PLOT_PER_BUCKET:
-            shown.append({"tracer": a, "model": model, "row": rows[-1]})
+        bucket = bucket_of(config["albedo_eff"], config["g"])
+        if args.plot and sum(item["bucket"] == bucket for item in shown) < PLOT_PER_BUCKET:
+            shown.append({"tracer": a, "model": model, "row": rows[-1], "bucket": bucket})
         print(f"\r{len(rows)} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
 
@@ -206,12 +202,9 @@ def main() -> None:
         print(f"| {b['bucket']} | {b['configs']} | {b['energy_distance']:.4f} | {b['noise_floor']:.4f} | "
               f"{b['ratio']:.2f} | {b['absorption_mae']:.4f} |")
     if args.plot:
-        plot_exits(args.plot, sorted(shown, key=lambda item: bucket_of(item["row"]["albedo_eff"], item["row"]["g"])))
+        plot_exits(args.plot, sorted(shown, key=lambda item: item["bucket"]))
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"buckets": buckets, "configs": rows}, indent=1))
-        os.replace(tmp, args.out)
+        write_json(args.out, {"buckets": buckets, "configs": rows})
 
 
 if __name__ == "__main__":

@@ -704,11 +704,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
     )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     a = p.parse_args(argv)
-    for name in ("exit_weight", "absorption_weight"):
-        if not getattr(a, name) > 0:
-            p.error(f"--{name.replace('_', '-')} must be positive")
-    for name in ("steps", "batch", "log_every", "val_every", "decay_steps"):
-        if getattr(a, name) <= 0:
+    for name in ("steps", "batch", "log_every", "val_every", "decay_steps", "exit_weight", "absorption_weight"):
+        if not getattr(a, name) > 0:  # also refuses a NaN weight
             p.error(f"--{name.replace('_', '-')} must be positive")
     return TrainOptions(
         data=a.data,
