@@ -50,6 +50,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
 import shutil
 import sys
@@ -264,7 +265,12 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
     history = ckpt.meta["history"]
     validation = [r for r in history if r["split"] == "validation"]
     train_rows = [r for r in history if r["split"] == "train"]
-    metric_keys = ("loss", "kl", "exit_mse", "absorption_mse", "absorption_mae")
+    metric_keys = ("loss", "kl", "exit_mse", "energy_score", "absorption_mse", "absorption_mae")
+
+    def metrics(row: dict) -> dict:
+        """The row's metrics; a term the objective does not compute (NaN, absent) is null."""
+        value = {k: row.get(k) for k in ("step", *metric_keys)}
+        return {k: v if isinstance(v, (int, float)) and math.isfinite(v) else None for k, v in value.items()}
     return {
         "format": "learned-sss model",
         "version": METADATA_VERSION,
@@ -329,13 +335,14 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
             "seed": run["seed"],
             "schedule": run["schedule"],
             "loss_weights": run["weights"],
+            "objective": run.get("objective", {"kind": "vae"}),
             "train_samples": run["num_train"],
             "manifest_sha256": run["manifest_sha256"],
             "last_train": (
-                {k: train_rows[-1][k] for k in ("step", *metric_keys)} if train_rows else None
+                metrics(train_rows[-1]) if train_rows else None
             ),
             "validation": (
-                {k: validation[-1][k] for k in ("step", *metric_keys)} if validation else None
+                metrics(validation[-1]) if validation else None
             ),
         },
         "parity": {

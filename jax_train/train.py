@@ -1,20 +1,34 @@
-"""Trains the learned BSSRDF (conditional VAE + absorption net) on ``sss gen-data`` output.
+"""Trains the learned BSSRDF (feature, absorption and sampling nets) on ``sss gen-data`` output.
 
 Usage::
 
     python jax_train/train.py --data data/v1 --out out/train-v1 --steps 1000000
     python jax_train/train.py --data data/v1 --out out/train-v1 --steps 2000000 --resume
 
-Loss (Vicini et al. 2019, Eq. 19, with the weights and norms of the authors'
-TensorFlow code rather than the paper's Huber norm)::
+Two objectives train the same render-time networks (``--objective``):
+
+``vae``, the paper's conditional VAE (Vicini et al. 2019, Eq. 19, with the
+weights and norms of the authors' TensorFlow code rather than the paper's
+Huber norm)::
 
     L = KL(q(z | x, f) || N(0, I4))              batch mean of the per-sample KL
       + w0 * MSE(g(f, z), x)                     exits standardised, mean over B x 3
       + w1 * MSE(a(f), absorption)               mean over B
 
 with the authors' w0 = 100, w1 = 5000 by default (``--exit-weight``,
-``--absorption-weight``; the shipped model uses w0 = 30, which samples exits
-closer to the tracer's: see jax_train/README.md, "Exit weight").
+``--absorption-weight``).
+
+``energy`` (the shipped model), the energy score of the decoder's samples::
+
+    L = w0 * mean_i ES(g(f_i, .), x_i) + w1 * MSE(a(f), absorption)
+    ES(P, x) = E|X - x| - 1/2 E|X - X'|,  X, X' ~ P  (``--exit-samples`` draws)
+
+in standardised exit units. The energy score is strictly proper (Gneiting and
+Raftery 2007): its expectation over the data is the energy distance between
+the model's and the tracer's exit distributions (halved) plus a constant, so
+it trains the decoder, with z ~ N(0, I4) as at render time, on the measure
+``bench/model_quality.py`` reports (as in engression, Shen and Meinshausen
+2024). The encoder is not used. See jax_train/README.md, "Objective".
 
 Optimiser: Adam (optax defaults b1 0.9, b2 0.999, eps 1e-8) after global-norm
 clipping at 100; learning rate lr * 0.8^floor(step / 100k), floored at lr / 8
@@ -71,11 +85,31 @@ CHECKPOINT_VERSION = 1
 
 
 class LossWeights(NamedTuple):
-    """Weights of the three loss terms (authors' code: 1, 100, 5000)."""
+    """Weights of the loss terms (authors' code: 1, 100, 5000).
+
+    ``exit`` (w0) weighs the exit term of either objective: the MSE of the VAE
+    or the energy score; ``kl`` is used by the VAE only.
+    """
 
     kl: float = 1.0
     exit: float = 100.0
     absorption: float = 5000.0
+
+
+OBJECTIVES = ("vae", "energy")
+
+
+class Objective(NamedTuple):
+    """How the decoder learns the exit distribution (see the module doc).
+
+    Attributes:
+      kind: "vae" (the paper's ELBO) or "energy" (energy score of prior samples).
+      samples: decoder draws per training exit of the energy score (m >= 2);
+        the VAE uses them only for its validation energy score.
+    """
+
+    kind: str = "vae"
+    samples: int = 8
 
 
 class Schedule(NamedTuple):
@@ -93,7 +127,8 @@ class Metrics(NamedTuple):
 
     loss: jax.Array  # weighted total
     kl: jax.Array  # batch mean of KL(q || N(0, I))
-    exit_mse: jax.Array  # MSE of standardised exit positions
+    exit_mse: jax.Array  # MSE of standardised exit positions (VAE reconstruction; NaN for energy)
+    energy_score: jax.Array  # energy score of prior samples, standardised (NaN in VAE training steps)
     absorption_mse: jax.Array  # MSE of absorption probabilities
     absorption_mae: jax.Array  # mean |a(f) - absorption|
     grad_norm: jax.Array  # global gradient norm before clipping (0 in evaluation)
@@ -115,6 +150,7 @@ class RunConfig(NamedTuple):
     seed: int
     schedule: Schedule
     weights: LossWeights
+    objective: Objective
     model: model_lib.ModelConfig
     manifest_sha256: str
     num_train: int
@@ -126,6 +162,7 @@ class RunConfig(NamedTuple):
             "seed": self.seed,
             "schedule": self.schedule._asdict(),
             "weights": self.weights._asdict(),
+            "objective": self.objective._asdict(),
             "model": self.model.to_json(),
             "manifest_sha256": self.manifest_sha256,
             "num_train": self.num_train,
@@ -157,9 +194,41 @@ def kl_divergence(mean: jax.Array, log_variance: jax.Array) -> jax.Array:
     return 0.5 * jnp.sum(jnp.square(mean) + jnp.exp(log_variance) - 1.0 - log_variance, axis=-1)
 
 
+def energy_score(samples: jax.Array, target: jax.Array) -> jax.Array:
+    """Unbiased estimate of the energy score ES(P, x) = E|X - x| - 1/2 E|X - X'| per row.
+
+    Args:
+      samples: [B, m, d] float32, m >= 2 independent draws X_j ~ P per row.
+      target: [B, d] float32, the observed x.
+
+    Returns:
+      [B] float32: mean_j |X_j - x| - sum_{j != k} |X_j - X_k| / (2 m (m - 1)).
+
+    References:
+      Gneiting, Raftery. Strictly Proper Scoring Rules, Prediction, and
+      Estimation. JASA 102(477), 2007, Sec. 4.3.
+    """
+
+    def norm(d):  # |d|, with a tiny floor so the gradient stays finite at d = 0
+        return jnp.sqrt(jnp.sum(jnp.square(d), axis=-1) + 1e-12)
+
+    m = samples.shape[1]
+    fit = jnp.mean(norm(samples - target[:, None, :]), axis=1)
+    spread = jnp.sum(norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
+    return fit - spread / (2 * m * (m - 1))
+
+
 def standardize(x: jax.Array, mean: np.ndarray, std: np.ndarray) -> jax.Array:
     """(x - mean) / std, the exact ops of the exported graphs."""
     return (x - mean) / std
+
+
+def prior_samples(params: model_lib.Params, latent: jax.Array, key: jax.Array, m: int) -> jax.Array:
+    """m decoder draws per row with z ~ N(0, I) as at render time: [B, m, 3], standardised."""
+    b = latent.shape[0]
+    k = params["decoder"][0].weight.shape[0] - latent.shape[1]  # z size: decoder input minus latent
+    z = jax.random.normal(key, (b * m, k), latent.dtype)
+    return model_lib.decoder(params, jnp.repeat(latent, m, axis=0), z).reshape(b, m, -1)
 
 
 def loss_fn(
@@ -168,15 +237,17 @@ def loss_fn(
     key: jax.Array,
     stats: data_lib.Standardization,
     weights: LossWeights,
+    objective: Objective = Objective(),
 ) -> tuple[jax.Array, Metrics]:
-    """Eq. 19 on one batch (authors' MSE form).
+    """The training loss of one batch (module doc), VAE or energy objective.
 
     Args:
       params: model parameters.
       batch: raw features [B, 23], exits [B, 3], absorption [B].
-      key: PRNG key of the reparameterised z sample.
+      key: PRNG key of the z samples (reparameterised posterior, or prior).
       stats: training-split standardisation.
       weights: loss term weights.
+      objective: which exit term.
 
     Returns:
       (total loss [], metrics with grad_norm = 0).
@@ -185,20 +256,30 @@ def loss_fn(
     exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)  # [B, 3]
     latent = model_lib.feature_net(params, features)  # [B, 64]
     absorption = model_lib.absorption_net(params, latent)[:, 0]  # [B]
-    mean, log_variance = model_lib.encoder(params, exits, latent)  # [B, 4] x 2
-    eps = jax.random.normal(key, mean.shape, mean.dtype)
-    z = mean + jnp.exp(0.5 * log_variance) * eps  # reparameterisation trick
-    reconstruction = model_lib.decoder(params, latent, z)  # [B, 3]
-
-    kl = jnp.mean(kl_divergence(mean, log_variance))
-    exit_mse = jnp.mean(jnp.square(reconstruction - exits))
     absorption_error = absorption - batch.absorption
     absorption_mse = jnp.mean(jnp.square(absorption_error))
-    loss = weights.kl * kl + weights.exit * exit_mse + weights.absorption * absorption_mse
+    nan = jnp.full((), jnp.nan, jnp.float32)
+    if objective.kind == "vae":
+        mean, log_variance = model_lib.encoder(params, exits, latent)  # [B, 4] x 2
+        eps = jax.random.normal(key, mean.shape, mean.dtype)
+        z = mean + jnp.exp(0.5 * log_variance) * eps  # reparameterisation trick
+        reconstruction = model_lib.decoder(params, latent, z)  # [B, 3]
+        kl = jnp.mean(kl_divergence(mean, log_variance))
+        exit_mse = jnp.mean(jnp.square(reconstruction - exits))
+        score = nan
+        exit_term = weights.kl * kl + weights.exit * exit_mse
+    elif objective.kind == "energy":
+        kl, exit_mse = jnp.zeros((), jnp.float32), nan
+        score = jnp.mean(energy_score(prior_samples(params, latent, key, objective.samples), exits))
+        exit_term = weights.exit * score
+    else:
+        raise ValueError(f"unknown objective {objective.kind!r}; expected one of {OBJECTIVES}")
+    loss = exit_term + weights.absorption * absorption_mse
     metrics = Metrics(
         loss=loss,
         kl=kl,
         exit_mse=exit_mse,
+        energy_score=score,
         absorption_mse=absorption_mse,
         absorption_mae=jnp.mean(jnp.abs(absorption_error)),
         grad_norm=jnp.zeros((), jnp.float32),
@@ -233,6 +314,7 @@ def make_train_step(
     optimizer: optax.GradientTransformation,
     stats: data_lib.Standardization,
     weights: LossWeights,
+    objective: Objective = Objective(),
 ) -> Callable[..., tuple[model_lib.Params, optax.OptState, Metrics]]:
     """Builds the pure training step.
 
@@ -242,7 +324,7 @@ def make_train_step(
     """
 
     def train_step(params, opt_state, batch, key):
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(params, batch, key, stats, weights)
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(params, batch, key, stats, weights, objective)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return params, opt_state, metrics._replace(grad_norm=optax.tree.norm(grads))
@@ -272,15 +354,30 @@ def make_advance(
 
 
 def make_evaluate(
-    stats: data_lib.Standardization, weights: LossWeights
+    stats: data_lib.Standardization, weights: LossWeights, objective: Objective = Objective()
 ) -> Callable[[model_lib.Params, list[data_lib.Batch], jax.Array], dict[str, float]]:
     """Builds ``evaluate(params, batches, key) -> {metric: mean over batches}``.
+
+    Both objectives report the energy score of ``objective.samples`` prior
+    draws, so validation curves of VAE and energy runs compare on one measure
+    of sample quality.
 
     Batch i draws its z with the i-th key of ``split(key, len(batches))``: the
     same key gives the same numbers, so validation curves are comparable
     across steps and resumption.
     """
-    eval_batch = jax.jit(lambda params, batch, key: loss_fn(params, batch, key, stats, weights)[1])
+
+    def eval_batch(params, batch, key):
+        metrics = loss_fn(params, batch, key, stats, weights, objective)[1]
+        if objective.kind == "energy":
+            return metrics
+        features = standardize(batch.features, stats.feature_mean, stats.feature_std)
+        latent = model_lib.feature_net(params, features)
+        exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)
+        draws = prior_samples(params, latent, jax.random.fold_in(key, 1), objective.samples)
+        return metrics._replace(energy_score=jnp.mean(energy_score(draws, exits)))
+
+    eval_batch = jax.jit(eval_batch)
 
     def evaluate(params, batches, key):
         if not batches:
@@ -412,6 +509,7 @@ LOG_COLUMNS = (
     "loss",
     "kl",
     "exit_mse",
+    "energy_score",
     "absorption_mse",
     "absorption_mae",
     "grad_norm",
@@ -431,6 +529,10 @@ def write_log(path: Path, history: list[dict]) -> None:
     atomic_write_bytes(path, buffer.getvalue().encode())
 
 
+def _positive(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+
+
 def write_plot(path: Path, history: list[dict]) -> None:
     """Atomically writes the loss curves (train and validation, log scale) as PNG."""
     import matplotlib
@@ -438,31 +540,39 @@ def write_plot(path: Path, history: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    # A fixed layout: constrained_layout costs ~1 s per plot on 2 cores.
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.95, wspace=0.2, hspace=0.35)
     terms = (
         ("loss", "total loss"),
-        ("kl", "KL"),
-        ("exit_mse", "exit MSE (standardised)"),
+        ("kl", "KL (VAE)"),
+        ("exit_mse", "exit MSE, standardised (VAE)"),
+        ("energy_score", "energy score of prior samples, standardised"),
         ("absorption_mse", "absorption MSE"),
     )
-    for ax, (key, title) in zip(axes.flat, terms):
+    # Terms an objective does not compute are NaN (or a zero KL): no panel.
+    series = {
+        key: {split: [(r["step"], r[key]) for r in history if r["split"] == split and _positive(r.get(key))]
+              for split in ("train", "validation")}
+        for key, _ in terms
+    }  # fmt: skip
+    shown = [(key, title) for key, title in terms if any(series[key].values())] or list(terms[:1])
+    columns = min(3, len(shown))
+    rows = -(-len(shown) // columns)
+    # A fixed layout: constrained_layout costs ~1 s per plot on 2 cores.
+    height = 3.5 * rows
+    fig, axes = plt.subplots(rows, columns, figsize=(4.7 * columns, height), squeeze=False)
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.5 / height, top=1 - 0.3 / height, wspace=0.22, hspace=0.4)
+    for ax in axes.flat[len(shown):]:
+        ax.axis("off")
+    for ax, (key, title) in zip(axes.flat, shown):
         for split, style in (("train", "-"), ("validation", "o-")):
-            rows = [r for r in history if r["split"] == split and r.get(key) not in (None, "")]
-            if rows:
-                ax.plot(
-                    [r["step"] for r in rows],
-                    [r[key] for r in rows],
-                    style,
-                    label=split,
-                    markersize=3,
-                )
+            if series[key][split]:
+                steps, values = zip(*series[key][split])
+                ax.plot(steps, values, style, label=split, markersize=3)
         ax.set_title(title)
         ax.set_xlabel("step")
         ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
-        ax.legend()
+        if ax.lines:
+            ax.legend()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=100)
     plt.close(fig)
@@ -483,6 +593,7 @@ class TrainOptions(NamedTuple):
     resume: bool = False
     schedule: Schedule = Schedule()
     weights: LossWeights = LossWeights()
+    objective: Objective = Objective()
     model: model_lib.ModelConfig = model_lib.ModelConfig()
     checkpoint_minutes: float = 5.0
     log_every: int = 100
@@ -522,6 +633,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         seed=opts.seed,
         schedule=opts.schedule,
         weights=opts.weights,
+        objective=opts.objective,
         model=opts.model,
         manifest_sha256=dataset.manifest_sha256,
         num_train=dataset.train.size,
@@ -538,6 +650,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
                 f"{ckpt_path} exists: pass --resume to continue it, or choose another --out"
             )
         ckpt = load_checkpoint(ckpt_path)
+        ckpt.meta["run"].setdefault("objective", Objective()._asdict())  # runs before --objective: VAE
         diffs = _differences(ckpt.meta["run"], json.loads(json.dumps(run.to_json())))
         if diffs:
             raise ValueError(
@@ -554,8 +667,8 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     stream = data_lib.BatchStream(dataset.train, opts.seed, opts.batch)
     val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
     val_key = validation_key(opts.seed)
-    advance = make_advance(make_train_step(optimizer, stats, opts.weights))
-    evaluate = make_evaluate(stats, opts.weights)
+    advance = make_advance(make_train_step(optimizer, stats, opts.weights, opts.objective))
+    evaluate = make_evaluate(stats, opts.weights, opts.objective)
 
     def checkpoint():
         save_checkpoint(
@@ -605,12 +718,12 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
                 )
                 if not math.isfinite(row["loss"]):
                     raise FloatingPointError(f"loss became {row['loss']} by step {state.step}")
-                bar.set_postfix(
-                    loss=f"{row['loss']:.3g}",
-                    kl=f"{row['kl']:.3g}",
-                    exit=f"{row['exit_mse']:.3g}",
-                    abs=f"{row['absorption_mse']:.2e}",
+                exit_terms = (
+                    {"kl": f"{row['kl']:.3g}", "exit": f"{row['exit_mse']:.3g}"}
+                    if opts.objective.kind == "vae"
+                    else {"es": f"{row['energy_score']:.4g}"}
                 )
+                bar.set_postfix(loss=f"{row['loss']:.3g}", **exit_terms, abs=f"{row['absorption_mse']:.2e}")
                 bar.update(len(pending))
                 pending = []
             if state.step % opts.val_every == 0:
@@ -618,7 +731,8 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
                 if val:
                     bar.write(
                         f"step {state.step}: validation loss {val['loss']:.4g} (kl {val['kl']:.3g}, "
-                        f"exit {val['exit_mse']:.3g}, abs {val['absorption_mse']:.3e})"
+                        f"exit {val['exit_mse']:.3g}, energy score {val['energy_score']:.4g}, "
+                        f"abs {val['absorption_mse']:.3e})"
                     )
             if time.monotonic() - last_ckpt >= 60.0 * opts.checkpoint_minutes:
                 checkpoint()
@@ -694,7 +808,19 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         "--exit-weight",
         type=float,
         default=LossWeights().exit,
-        help="weight w0 of the exit MSE (default 100, the authors')",
+        help="weight w0 of the exit term, MSE or energy score (default 100, the authors')",
+    )
+    p.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default=Objective().kind,
+        help="vae: the paper's ELBO (default); energy: energy score of prior samples (shipped model)",
+    )
+    p.add_argument(
+        "--exit-samples",
+        type=int,
+        default=Objective().samples,
+        help="decoder draws per exit of the energy score (default 8, at least 2)",
     )
     p.add_argument(
         "--absorption-weight",
@@ -707,6 +833,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
     for name in ("steps", "batch", "log_every", "val_every", "decay_steps", "exit_weight", "absorption_weight"):
         if not getattr(a, name) > 0:  # also refuses a NaN weight
             p.error(f"--{name.replace('_', '-')} must be positive")
+    if a.exit_samples < 2:
+        p.error("--exit-samples must be at least 2 (the energy score's spread term needs pairs)")
     return TrainOptions(
         data=a.data,
         out=a.out,
@@ -716,6 +844,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         resume=a.resume,
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
+        objective=Objective(a.objective, a.exit_samples),
         checkpoint_minutes=a.checkpoint_minutes,
         log_every=a.log_every,
         val_every=a.val_every,
@@ -738,7 +867,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "step": state.step,
         **{
-            split: {k: row.get(k) for k in ("loss", "kl", "exit_mse", "absorption_mse")}
+            split: {k: row.get(k) for k in ("loss", "kl", "exit_mse", "energy_score", "absorption_mse")}
             for split, row in last.items()
         },
     }

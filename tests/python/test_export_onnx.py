@@ -161,8 +161,31 @@ def test_metadata_round_trip(trained):
     manifest_sha = hashlib.sha256((trained["data"] / "manifest.json").read_bytes()).hexdigest()
     assert meta["training"]["manifest_sha256"] == manifest_sha
     assert meta["training"]["steps"] == 60 and meta["training"]["validation"]["step"] == 60
+    assert meta["training"]["objective"] == {"kind": "vae", "samples": 8}
+    validation = meta["training"]["validation"]
+    assert validation["exit_mse"] > 0 and validation["energy_score"] > 0  # VAE validation scores samples too
     for name, sha in meta["files_sha256"].items():
         assert hashlib.sha256((models / name).read_bytes()).hexdigest() == sha
+
+
+def test_energy_objective_exports_strict_json(trained, tmp_path):
+    # Terms the energy objective does not compute (exit MSE) are null, not NaN: model.json stays JSON.
+    out = tmp_path / "run"
+    train_lib.train(
+        train_lib.TrainOptions(
+            data=trained["data"], out=out, steps=20, batch=64, val_every=10, progress=False,
+            objective=train_lib.Objective("energy", 4),
+        )
+    )  # fmt: skip
+    export_lib.export(out / "checkpoint.npz", tmp_path / "models")
+
+    def refuse(constant):
+        raise ValueError(f"model.json holds {constant}")
+
+    meta = json.loads((tmp_path / "models" / "model.json").read_text(), parse_constant=refuse)
+    assert meta["training"]["objective"] == {"kind": "energy", "samples": 4}
+    assert meta["training"]["validation"]["exit_mse"] is None
+    assert meta["training"]["validation"]["energy_score"] > 0
 
 
 def test_parity_npz_reproduces(trained):

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -82,6 +83,41 @@ def test_learns_the_known_answer(sphere, tmp_path):
     assert np.median(np.linalg.norm(recon - v.exits, axis=1)) < 0.1 * spec.radius
 
 
+def test_energy_objective_samples_the_known_answer(tmp_path):
+    # Without an encoder: the score of prior draws alone puts them on the sphere, uniformly.
+    # 16 exits per config, so that the decoder cannot memorise each config's exits.
+    spec = synthetic.SyntheticSpec(shards=2, configs_per_shard=512, exits_per_config=16, radius=2.0)
+    root = synthetic.write_dataset(tmp_path / "data", spec)
+    objective = train_lib.Objective("energy", samples=8)
+    state, history = train_lib.train(
+        options(root, tmp_path / "run", 2000, batch=256, val_every=1000, objective=objective)
+    )
+    ds = data_lib.load_dataset(root)
+    s, v = ds.standardization, ds.validation
+    # The score of the true distribution (uniform on the sphere) on the validation exits: the floor.
+    rng = np.random.default_rng(0)
+    true = rng.standard_normal((v.size, 8, 3))
+    true *= spec.radius / np.linalg.norm(true, axis=-1, keepdims=True)
+    floor = float(np.mean(train_lib.energy_score(
+        jnp.asarray((true - s.exit_mean) / s.exit_std, jnp.float32),
+        train_lib.standardize(jnp.asarray(v.exits), s.exit_mean, s.exit_std),
+    )))  # fmt: skip
+    train_rows = [r for r in history if r["split"] == "train"]
+    val = [r for r in history if r["split"] == "validation"]
+    assert train_rows[0]["energy_score"] > floor + 0.05
+    assert val[-1]["energy_score"] < floor + 0.03
+
+    latent = model_lib.feature_net(
+        state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
+    )
+    z = jax.random.normal(jax.random.key(5), (v.size, 4))
+    exits = np.asarray(model_lib.decoder(state.params, latent, z)) * s.exit_std + s.exit_mean
+    radius = np.linalg.norm(exits, axis=1)
+    assert abs(np.median(radius) - spec.radius) < 0.05 * spec.radius, np.median(radius)
+    directions = exits / radius[:, None]
+    assert np.linalg.norm(directions.mean(0)) < 0.1  # uniform: mean of unit vectors ~ 0
+
+
 def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
     return [np.asarray(x) for x in jax.tree_util.tree_leaves((state.params, state.opt_state))] + [
         np.asarray(jax.random.key_data(state.key))
@@ -136,7 +172,7 @@ def test_resume_refuses_other_settings_and_overwrites(small, tmp_path):
         )
 
 
-def test_loss_weights_from_the_command_line(small, tmp_path):
+def test_loss_options_from_the_command_line(small, tmp_path):
     opts = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--exit-weight", "1000"])
     assert opts.weights == train_lib.LossWeights(kl=1.0, exit=1000.0, absorption=5000.0)
     with pytest.raises(SystemExit):
@@ -145,6 +181,14 @@ def test_loss_weights_from_the_command_line(small, tmp_path):
     train_lib.train(options(small, out, 2, batch=64))
     with pytest.raises(ValueError, match=r"weights\.exit: checkpoint 100\.0, now 1000\.0"):
         train_lib.train(options(small, out, 4, batch=64, resume=True, weights=opts.weights))
+    energy = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--objective", "energy",
+                                   "--exit-samples", "4"])  # fmt: skip
+    assert energy.objective == train_lib.Objective("energy", 4)
+    for bad in (["--exit-samples", "1"], ["--objective", "flow"]):
+        with pytest.raises(SystemExit):
+            train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", *bad])
+    with pytest.raises(ValueError, match=r"objective\.kind: checkpoint 'vae', now 'energy'"):
+        train_lib.train(options(small, out, 4, batch=64, resume=True, objective=energy.objective))
 
 
 def test_checkpoint_with_wrong_shapes_is_refused(small, tmp_path):

@@ -157,6 +157,63 @@ def test_loss_is_kl_plus_weighted_mses(params):
     assert float(only_kl) == pytest.approx(float(m2.kl))
 
 
+def test_energy_score_is_the_direct_double_sum():
+    rng = np.random.default_rng(2)
+    samples, target = rng.normal(size=(5, 4, 3)), rng.normal(size=(5, 3))
+    got = np.asarray(train_lib.energy_score(jnp.asarray(samples), jnp.asarray(target)))
+    for i in range(5):
+        fit = np.mean([np.linalg.norm(x - target[i]) for x in samples[i]])
+        pairs = [np.linalg.norm(a - b) for j, a in enumerate(samples[i]) for k, b in enumerate(samples[i]) if j != k]
+        assert got[i] == pytest.approx(fit - 0.5 * np.mean(pairs), rel=1e-5)
+    # Point masses on the target score zero, with a finite gradient.
+    at = jnp.broadcast_to(jnp.asarray(target)[:, None, :], (5, 4, 3))
+    assert np.abs(np.asarray(train_lib.energy_score(at, jnp.asarray(target)))).max() < 1e-5
+    grad = jax.grad(lambda s: train_lib.energy_score(s, jnp.asarray(target)).sum())(at)
+    assert np.isfinite(np.asarray(grad)).all()
+
+
+def test_energy_score_is_proper_with_the_closed_form_minimum():
+    # Y ~ N(0, I3): E ES(P, Y) = 1/2 E|Y - Y'| = 2 / sqrt(pi) for P = N(0, I3), and
+    # exceeds it by half the energy distance for any other P (Gneiting and Raftery 2007).
+    rng = np.random.default_rng(3)
+    rows, m = 40_000, 8
+    target = rng.standard_normal((rows, 3))
+    scores = {}
+    for name, scale, shift in (("true", 1.0, 0.0), ("wide", 1.3, 0.0), ("narrow", 0.7, 0.0), ("shifted", 1.0, 0.3)):
+        samples = shift + scale * rng.standard_normal((rows, m, 3))
+        s = np.asarray(train_lib.energy_score(jnp.asarray(samples, jnp.float32), jnp.asarray(target, jnp.float32)))
+        scores[name] = (s.mean(), s.std() / np.sqrt(rows))
+    mean, se = scores["true"]
+    assert abs(mean - 2 / np.sqrt(np.pi)) < 4 * se, (mean, se)
+    for name in ("wide", "narrow", "shifted"):
+        assert scores[name][0] - mean > 4 * np.hypot(se, scores[name][1]), (name, scores)
+
+
+def test_energy_loss_is_weighted_score_plus_absorption(params):
+    stats = data_lib.Standardization(
+        np.zeros(23, np.float32), np.ones(23, np.float32), np.zeros(3, np.float32), np.ones(3, np.float32)
+    )
+    rng = np.random.default_rng(0)
+    batch = data_lib.Batch(
+        rng.normal(size=(32, 23)).astype(np.float32),
+        rng.normal(size=(32, 3)).astype(np.float32),
+        rng.uniform(size=32).astype(np.float32),
+    )
+    objective = train_lib.Objective("energy", samples=4)
+    key = jax.random.key(3)
+    loss, m = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(exit=10.0), objective)
+    assert float(loss) == pytest.approx(float(10 * m.energy_score + 5000 * m.absorption_mse), rel=1e-6)
+    assert float(m.kl) == 0 and np.isnan(float(m.exit_mse))
+    # The score is that of 4 prior draws through the decoder, as at render time.
+    latent = model_lib.feature_net(params, jnp.asarray(batch.features))
+    draws = train_lib.prior_samples(params, latent, key, 4)
+    assert draws.shape == (32, 4, 3)
+    want = float(jnp.mean(train_lib.energy_score(draws, jnp.asarray(batch.exits))))
+    assert float(m.energy_score) == pytest.approx(want, rel=1e-6)
+    with pytest.raises(ValueError, match="unknown objective 'flow'"):
+        train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(), train_lib.Objective("flow"))
+
+
 def test_learning_rate_schedule_is_the_authors():
     lr = train_lib.learning_rate_schedule(train_lib.Schedule(lr=2e-4))
     assert float(lr(0)) == pytest.approx(2e-4)
