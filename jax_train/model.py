@@ -9,9 +9,9 @@ Four multilayer perceptrons (Vicini et al. 2019, Sec. 4 "Architecture", Fig. 2):
 * decoder ``g`` (the paper's "scatter network"): concat(latent [B, 64],
   z [B, 4]) -> 64 -> 64 -> 64 (ReLU) -> 3, linear: the exit position in the
   scaled incident frame, standardised with the training-set exit statistics.
-* encoder ``q`` (training only): concat(standardised exit [B, 3], latent
-  [B, 64]) -> 3 x 64 (ReLU) -> 8, linear, split into mean [B, 4] and
-  log-variance [B, 4] of a diagonal Gaussian over z.
+* encoder ``q`` (training with the VAE objective only): concat(standardised
+  exit [B, 3], latent [B, 64]) -> 3 x 64 (ReLU) -> 8, linear, split into mean
+  [B, 4] and log-variance [B, 4] of a diagonal Gaussian over z.
 
 With the default widths the four nets hold 38 092 float32 values, 149 KiB:
 the paper's "~153 KiB of weights" (Sec. 5) matches with the encoder included.

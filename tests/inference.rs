@@ -10,7 +10,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use sss::inference::{BssrdfModel, NativeBackend, OrtBackend, EXIT, LATENT, Z};
 
-/// Largest accepted |difference| on latent features, absorption and exits.
+/// Largest accepted difference on latent features, absorption and exits,
+/// absolute up to magnitude 1 and relative beyond (see `max_diff`).
 const TOLERANCE: f32 = 1e-4;
 
 fn model_dir() -> PathBuf {
@@ -24,9 +25,15 @@ fn backends() -> (NativeBackend, OrtBackend) {
     (NativeBackend::load(&dir).unwrap(), OrtBackend::load(&dir, 2).unwrap())
 }
 
+/// max |a - b| / max(1, |a|): float32 rounding of a 64-term dot product grows
+/// with the magnitude of its terms, so exits tens of sigma_n away (inputs at
+/// +-3 std) are compared relatively.
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / x.abs().max(1.0))
+        .fold(0.0, f32::max)
 }
 
 fn read(npz: &mut ndarray_npy::NpzReader<std::fs::File>, name: &str) -> Vec<f32> {
