@@ -335,7 +335,7 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
             "seed": run["seed"],
             "schedule": run["schedule"],
             "loss_weights": run["weights"],
-            "objective": run.get("objective", {"kind": "vae"}),
+            "objective": run["objective"],
             "train_samples": run["num_train"],
             "manifest_sha256": run["manifest_sha256"],
             "last_train": (

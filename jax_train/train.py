@@ -223,6 +223,15 @@ def standardize(x: jax.Array, mean: np.ndarray, std: np.ndarray) -> jax.Array:
     return (x - mean) / std
 
 
+def latent_and_exits(
+    params: model_lib.Params, batch: data_lib.Batch, stats: data_lib.Standardization
+) -> tuple[jax.Array, jax.Array]:
+    """Latent features [B, 64] of the standardised features, and the standardised exits [B, 3]."""
+    features = standardize(batch.features, stats.feature_mean, stats.feature_std)  # [B, 23]
+    exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)
+    return model_lib.feature_net(params, features), exits
+
+
 def prior_samples(params: model_lib.Params, latent: jax.Array, key: jax.Array, m: int) -> jax.Array:
     """m decoder draws per row with z ~ N(0, I) as at render time: [B, m, 3], standardised."""
     b = latent.shape[0]
@@ -252,9 +261,7 @@ def loss_fn(
     Returns:
       (total loss [], metrics with grad_norm = 0).
     """
-    features = standardize(batch.features, stats.feature_mean, stats.feature_std)  # [B, 23]
-    exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)  # [B, 3]
-    latent = model_lib.feature_net(params, features)  # [B, 64]
+    latent, exits = latent_and_exits(params, batch, stats)  # [B, 64], [B, 3]
     absorption = model_lib.absorption_net(params, latent)[:, 0]  # [B]
     absorption_error = absorption - batch.absorption
     absorption_mse = jnp.mean(jnp.square(absorption_error))
@@ -371,9 +378,7 @@ def make_evaluate(
         metrics = loss_fn(params, batch, key, stats, weights, objective)[1]
         if objective.kind == "energy":
             return metrics
-        features = standardize(batch.features, stats.feature_mean, stats.feature_std)
-        latent = model_lib.feature_net(params, features)
-        exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)
+        latent, exits = latent_and_exits(params, batch, stats)  # merged with loss_fn's by XLA
         draws = prior_samples(params, latent, jax.random.fold_in(key, 1), objective.samples)
         return metrics._replace(energy_score=jnp.mean(energy_score(draws, exits)))
 
@@ -478,6 +483,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise ValueError(
             f"{path}: checkpoint version {meta.get('version')!r}; expected {CHECKPOINT_VERSION}"
         )
+    meta["run"].setdefault("objective", Objective()._asdict())  # runs before --objective: VAE
     config = model_lib.ModelConfig.from_json(meta["run"]["model"])
     named = {k.removeprefix("params/"): v for k, v in arrays.items() if k.startswith("params/")}
     try:
@@ -650,7 +656,6 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
                 f"{ckpt_path} exists: pass --resume to continue it, or choose another --out"
             )
         ckpt = load_checkpoint(ckpt_path)
-        ckpt.meta["run"].setdefault("objective", Objective()._asdict())  # runs before --objective: VAE
         diffs = _differences(ckpt.meta["run"], json.loads(json.dumps(run.to_json())))
         if diffs:
             raise ValueError(
