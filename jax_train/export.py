@@ -336,6 +336,7 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
             "schedule": run["schedule"],
             "loss_weights": run["weights"],
             "objective": run["objective"],
+            "init": run["init"],
             "train_samples": run["num_train"],
             "manifest_sha256": run["manifest_sha256"],
             "last_train": (

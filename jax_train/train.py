@@ -51,12 +51,18 @@ to a temporary file and renamed into place, so a crash never leaves a torn
 file. ``--resume`` restores parameters, optimiser state, step, PRNG key and
 data position from the checkpoint and continues bit for bit as if the run had
 not stopped.
+
+``--init CHECKPOINT`` starts a new run (step 0, fresh Adam state, its own
+``--seed`` and schedule) from another run's parameters: a second stage with a
+lower learning rate or larger batch. The source must have the same networks
+and data; its step and parameter hash are recorded in the run config.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import io
 import json
 import math
@@ -154,6 +160,7 @@ class RunConfig(NamedTuple):
     model: model_lib.ModelConfig
     manifest_sha256: str
     num_train: int
+    init: dict | None = None  # {"step", "params_sha256"} of the --init source
 
     def to_json(self) -> dict:
         """JSON form (nested NamedTuples become objects)."""
@@ -166,6 +173,7 @@ class RunConfig(NamedTuple):
             "model": self.model.to_json(),
             "manifest_sha256": self.manifest_sha256,
             "num_train": self.num_train,
+            "init": self.init,
         }
 
 
@@ -394,9 +402,12 @@ def make_evaluate(
     return evaluate
 
 
-def initial_state(run: RunConfig, optimizer: optax.GradientTransformation) -> TrainState:
-    """Fresh parameters and optimiser state; all randomness from ``run.seed``."""
-    params = model_lib.init_params(run.seed, run.model)
+def initial_state(
+    run: RunConfig, optimizer: optax.GradientTransformation, params: model_lib.Params | None = None
+) -> TrainState:
+    """Step 0: ``params`` (fresh ones when None), a fresh optimiser state; all
+    randomness from ``run.seed``."""
+    params = model_lib.init_params(run.seed, run.model) if params is None else params
     # jitted: op-by-op execution would compile each zeros_like separately.
     opt_state = jax.jit(optimizer.init)(params)
     return TrainState(params, opt_state, jax.random.key(run.seed), 0)
@@ -484,6 +495,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
             f"{path}: checkpoint version {meta.get('version')!r}; expected {CHECKPOINT_VERSION}"
         )
     meta["run"].setdefault("objective", Objective()._asdict())  # runs before --objective: VAE
+    meta["run"].setdefault("init", None)  # runs before --init
     config = model_lib.ModelConfig.from_json(meta["run"]["model"])
     named = {k.removeprefix("params/"): v for k, v in arrays.items() if k.startswith("params/")}
     try:
@@ -492,6 +504,29 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise ValueError(f"{path}: {e}") from e
     opt_leaves = [arrays[k] for k in sorted(k for k in arrays if k.startswith("opt_state/"))]
     return Checkpoint(params, opt_leaves, arrays["key"], int(arrays["step"]), meta)
+
+
+def params_sha256(params: model_lib.Params) -> str:
+    """SHA-256 over the named parameter arrays, in named_arrays order."""
+    digest = hashlib.sha256()
+    for name, value in model_lib.named_arrays(params).items():
+        digest.update(name.encode())
+        digest.update(np.ascontiguousarray(value, np.float32).tobytes())
+    return digest.hexdigest()
+
+
+def init_source(path: Path, model: model_lib.ModelConfig, manifest_sha256: str) -> tuple[model_lib.Params, dict]:
+    """Parameters of an ``--init`` checkpoint and their record for RunConfig.init.
+
+    Raises:
+      ValueError: other networks or other data than this run's.
+    """
+    ckpt = load_checkpoint(path)
+    if ckpt.meta["run"]["model"] != json.loads(json.dumps(model.to_json())):
+        raise ValueError(f"{path}: --init checkpoint has other networks ({ckpt.meta['run']['model']})")
+    if ckpt.meta["run"]["manifest_sha256"] != manifest_sha256:
+        raise ValueError(f"{path}: --init checkpoint was trained on other data (manifest hash differs)")
+    return ckpt.params, {"step": ckpt.step, "params_sha256": params_sha256(ckpt.params)}
 
 
 def restore_state(ckpt: Checkpoint, optimizer: optax.GradientTransformation) -> TrainState:
@@ -597,6 +632,7 @@ class TrainOptions(NamedTuple):
     batch: int = 512
     seed: int = 0
     resume: bool = False
+    init: Path | None = None
     schedule: Schedule = Schedule()
     weights: LossWeights = LossWeights()
     objective: Objective = Objective()
@@ -634,6 +670,9 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     if dataset.train.size == 0:
         raise data_lib.DataError(f"{opts.data}: the training split is empty (an evaluation set?)")
     stats = dataset.standardization
+    init_params, init = (
+        init_source(opts.init, opts.model, dataset.manifest_sha256) if opts.init else (None, None)
+    )
     run = RunConfig(
         batch=opts.batch,
         seed=opts.seed,
@@ -643,6 +682,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         model=opts.model,
         manifest_sha256=dataset.manifest_sha256,
         num_train=dataset.train.size,
+        init=init,
     )
     optimizer = make_optimizer(opts.schedule)
     lr_at = jax.jit(learning_rate_schedule(opts.schedule))
@@ -667,7 +707,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     else:
         if opts.resume:
             print(f"--resume: no checkpoint in {opts.out}, starting from step 0", file=sys.stderr)
-        state = initial_state(run, optimizer)
+        state = initial_state(run, optimizer, init_params)
 
     stream = data_lib.BatchStream(dataset.train, opts.seed, opts.batch)
     val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
@@ -795,6 +835,12 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         help="continue from OUT/checkpoint.npz (starts fresh if there is none)",
     )
     p.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="start from this checkpoint's parameters (fresh optimiser, step 0; same networks and data)",
+    )
+    p.add_argument(
         "--checkpoint-minutes",
         type=float,
         default=5.0,
@@ -847,6 +893,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         batch=a.batch,
         seed=a.seed,
         resume=a.resume,
+        init=a.init,
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         objective=Objective(a.objective, a.exit_samples),

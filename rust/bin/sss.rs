@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use sss::descriptor::{FitOptions, VertexDescriptors};
 use sss::geometry::{load::load_mesh, procedural::Shape, TriangleMesh};
-use sss::inference::BackendChoice;
+use sss::inference::{BackendChoice, ModelFiles};
 use sss::medium::Medium;
 use sss::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::{Error, Result};
@@ -346,7 +346,7 @@ fn trace(args: &TraceArgs) -> Result<()> {
     };
     if let Some(dir) = &args.model {
         let threads = rayon::current_num_threads();
-        let mut model = sss::inference::load(dir, args.backend, threads)?;
+        let mut model = sss::inference::load(&ModelFiles::open(dir)?, args.backend, threads)?;
         return trace_model(args, &sss::trace::run_model(&config, model.as_mut())?);
     }
     let stats = sss::trace::run(&config)?;
@@ -592,6 +592,7 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
     let (peak, isa) = peak_flops_per_core();
     // Resolved once, so the fallback is said once and not per thread count.
     let choice = args.backend.map(BackendChoice::resolve);
+    let files = ModelFiles::open(&args.model)?;
     let mut rows = Vec::new();
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -599,11 +600,10 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
             .build()
             .map_err(|e| Error::Other(e.to_string()))?;
         let mut backends: Vec<Box<dyn sss::inference::BssrdfModel>> = match choice {
-            Some(choice) => vec![sss::inference::load(&args.model, choice, threads)?],
+            Some(choice) => vec![sss::inference::load(&files, choice, threads)?],
             None => {
-                let mut both: Vec<Box<dyn sss::inference::BssrdfModel>> =
-                    vec![Box::new(NativeBackend::load(&args.model)?)];
-                match OrtBackend::load(&args.model, threads) {
+                let mut both: Vec<Box<dyn sss::inference::BssrdfModel>> = vec![Box::new(NativeBackend::new(&files)?)];
+                match OrtBackend::new(&files, threads) {
                     Ok(ort) => both.push(Box::new(ort)),
                     Err(e) if threads == 1 => eprintln!("{e}; measuring the native backend only"),
                     Err(_) => {}

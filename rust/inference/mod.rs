@@ -73,8 +73,14 @@ pub struct NativeBackend {
 }
 
 impl NativeBackend {
+    /// Reads the model in `dir`.
     pub fn load(dir: &Path) -> Result<Self> {
-        let (feature_net, absorption_net, decoder) = ModelFiles::open(dir)?.networks()?;
+        Self::new(&ModelFiles::open(dir)?)
+    }
+
+    /// Reads the networks of an opened model.
+    pub fn new(files: &ModelFiles) -> Result<Self> {
+        let (feature_net, absorption_net, decoder) = files.networks()?;
         Ok(NativeBackend {
             feature_net,
             absorption_net,
@@ -142,9 +148,13 @@ pub struct OrtBackend {
 }
 
 impl OrtBackend {
-    /// Loads both graphs with `threads` intra-op threads each.
+    /// Loads both graphs of the model in `dir` with `threads` intra-op threads each.
     pub fn load(dir: &Path, threads: usize) -> Result<Self> {
-        let files = ModelFiles::open(dir)?;
+        Self::new(&ModelFiles::open(dir)?, threads)
+    }
+
+    /// Loads both graphs of an opened model with `threads` intra-op threads each.
+    pub fn new(files: &ModelFiles, threads: usize) -> Result<Self> {
         // Reading the networks also checks that the graphs hold what model.json names.
         let (feature_net, absorption_net, decoder) = files.networks()?;
         Ok(OrtBackend {
@@ -220,10 +230,10 @@ impl BackendChoice {
     }
 }
 
-/// Loads the model in `dir` with the chosen backend.
-pub fn load(dir: &Path, choice: BackendChoice, threads: usize) -> Result<Box<dyn BssrdfModel>> {
+/// Loads an opened model with the chosen backend.
+pub fn load(files: &ModelFiles, choice: BackendChoice, threads: usize) -> Result<Box<dyn BssrdfModel>> {
     match choice.resolve() {
-        BackendChoice::Onnx => Ok(Box::new(OrtBackend::load(dir, threads)?)),
-        _ => Ok(Box::new(NativeBackend::load(dir)?)),
+        BackendChoice::Onnx => Ok(Box::new(OrtBackend::new(files, threads)?)),
+        _ => Ok(Box::new(NativeBackend::new(files)?)),
     }
 }

@@ -162,9 +162,9 @@ impl<'a> Renderer<'a> {
         let lights = Lights::new(scene, &geometry);
         let mut subsurface = Subsurface::new(scene, options.method, options.seed)?;
         let model = if options.method == Method::Learned && !subsurface.is_empty() {
-            let model = inference::load(&options.model, options.backend, options.threads)?;
-            subsurface.set_training_range(ModelFiles::open(&options.model)?.training_range(TRAINING_SIGMAS));
-            Some(model)
+            let files = ModelFiles::open(&options.model)?;
+            subsurface.set_training_range(files.training_range(TRAINING_SIGMAS));
+            Some(inference::load(&files, options.backend, options.threads)?)
         } else {
             None
         };

@@ -191,6 +191,30 @@ def test_loss_options_from_the_command_line(small, tmp_path):
         train_lib.train(options(small, out, 4, batch=64, resume=True, objective=energy.objective))
 
 
+def test_init_starts_a_new_run_from_another_runs_parameters(small, sphere, tmp_path):
+    source = tmp_path / "source"
+    first, _ = train_lib.train(options(small, source, 10, batch=64))
+    path = source / "checkpoint.npz"
+    tiny = train_lib.Schedule(lr=1e-12)  # one Adam step moves each parameter by ~1e-12
+    second, _ = train_lib.train(options(small, tmp_path / "second", 1, batch=64, init=path, schedule=tiny))
+    assert second.step == 1
+    for a, b in zip(jax.tree_util.tree_leaves(first.params), jax.tree_util.tree_leaves(second.params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    ckpt = train_lib.load_checkpoint(tmp_path / "second" / "checkpoint.npz")
+    assert ckpt.meta["run"]["init"] == {"step": 10, "params_sha256": train_lib.params_sha256(first.params)}
+    counts = [int(x) for x in jax.tree_util.tree_leaves(second.opt_state) if np.ndim(x) == 0]
+    assert counts and set(counts) == {1}  # fresh step counts (Adam, schedule), not the source's 10
+    # Resuming needs the same --init; a source with other networks or data is refused.
+    with pytest.raises(ValueError, match=r"init: checkpoint \{'step': 10"):
+        train_lib.train(options(small, tmp_path / "second", 2, batch=64, schedule=tiny, resume=True))
+    narrow = model_lib.ModelConfig(decoder_widths=(32, 32, 32))
+    with pytest.raises(ValueError, match="other networks"):
+        train_lib.train(options(small, tmp_path / "narrow", 1, batch=64, init=path, model=narrow))
+    with pytest.raises(ValueError, match="other data"):
+        train_lib.train(options(sphere[1], tmp_path / "other", 1, batch=64, init=path))
+    assert train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--init", "c.npz"]).init == Path("c.npz")
+
+
 def test_checkpoint_with_wrong_shapes_is_refused(small, tmp_path):
     out = tmp_path / "run"
     train_lib.train(options(small, out, 2, batch=64))

@@ -1,0 +1,69 @@
+"""What a ratio to the noise floor means: the energy distance of known perturbations.
+
+For the configs of an evaluation set, the second 4096 tracer exits are
+perturbed in known ways and compared with the first 4096, exactly as
+`model_quality.py` compares model samples; each ratio is the mean distance
+over the mean noise floor. A 5% error in spread alone, for example, puts a
+perfect shape at about 2.5x the floor.
+
+    python bench/distance_calibration.py --data data/eval-v1 --configs 80 [--out bench/results/distance_calibration.json]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from common import write_json
+from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance
+
+
+def perturbations(b: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Named perturbations of the tracer exits b [n, 3] of a config (sigma_n units)."""
+    mean, cov = b.mean(0), np.cov(b.T)
+    spread = np.sqrt(np.trace(cov) / 3)  # rms distance from the mean per axis
+    return {
+        "unperturbed (noise floor)": b,
+        "shifted by 5% of the spread": b + 0.05 * spread * np.array([1.0, 0.0, 0.0]),
+        "scaled by 1.05 about the mean": mean + 1.05 * (b - mean),
+        "blurred by 0.05 sigma_n": b + 0.05 * rng.standard_normal(b.shape),
+        "blurred by 0.2 sigma_n": b + 0.2 * rng.standard_normal(b.shape),
+        "Gaussian of the same mean and covariance": rng.multivariate_normal(mean, cov, len(b)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--configs", type=int, default=80, help="the first N configs (default 80)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+
+    distances: dict[str, list[float]] = {}
+    for n, (_, _, exits) in enumerate(load_eval_set(args.data)):
+        if n >= args.configs:
+            break
+        if len(exits) < 2 * SAMPLES:
+            continue
+        a, b = np.asarray(exits[:SAMPLES], np.float64), np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
+        aa = mean_distance(a, a)
+        for name, x in perturbations(b, rng).items():
+            distances.setdefault(name, []).append(energy_distance(a, x, aa))
+        print(f"\r{len(distances['unperturbed (noise floor)'])} configs", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    floor = float(np.mean(distances["unperturbed (noise floor)"]))
+    rows = [{"perturbation": k, "configs": len(v), "energy_distance": float(np.mean(v)), "ratio": float(np.mean(v)) / floor}
+            for k, v in distances.items()]
+    print("| tracer exits | energy distance | ratio to the floor |")
+    print("|---|---|---|")
+    for r in rows:
+        print(f"| {r['perturbation']} | {r['energy_distance']:.4f} | {r['ratio']:.2f} |")
+    if args.out:
+        write_json(args.out, {"configs": rows[0]["configs"], "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
