@@ -38,9 +38,13 @@ pub struct LightSample {
 }
 
 enum Light {
-    /// A triangle emitting `radiance` from its front.
+    /// A triangle emitting `radiance` from its front, with its area and unit
+    /// normal: every light sample and pdf needs them. (Meshes hold no
+    /// degenerate faces: `TriangleMesh::new` drops them.)
     Triangle {
         vertices: [Vec3; 3],
+        normal: Vec3,
+        area: f32,
         radiance: Vec3,
     },
     Environment,
@@ -161,8 +165,12 @@ impl Lights {
             for face in 0..object.mesh.indices.len() {
                 light_of_face.insert(offset + face, lights.len());
                 power.push(PI * object.mesh.triangle_area(face) as f32 * luminance(radiance));
+                let vertices = object.mesh.triangle(face);
+                let cross = (vertices[1] - vertices[0]).cross(vertices[2] - vertices[0]);
                 lights.push(Light::Triangle {
-                    vertices: object.mesh.triangle(face),
+                    vertices,
+                    normal: cross.normalize_or_zero(),
+                    area: 0.5 * cross.length(),
                     radiance,
                 });
             }
@@ -218,13 +226,12 @@ impl Lights {
         let (Some(&i), Some(s)) = (self.light_of_face.get(&face), &self.selection) else {
             return 0.0;
         };
-        let Light::Triangle { vertices, .. } = &self.lights[i] else {
+        let Light::Triangle { area, .. } = self.lights[i] else {
             return 0.0;
         };
         let to = point - from;
         let distance2 = to.length_squared();
         let cos = normal.dot(-to.normalize()).abs();
-        let area = 0.5 * (vertices[1] - vertices[0]).cross(vertices[2] - vertices[0]).length();
         if cos <= 0.0 || area <= 0.0 {
             return 0.0;
         }
@@ -238,13 +245,15 @@ impl Lights {
         let (index, _) = selection.sample(u_select);
         let select = selection.pmf(index);
         let sample = match &self.lights[index] {
-            Light::Triangle { vertices, radiance, .. } => {
+            Light::Triangle {
+                vertices,
+                normal,
+                area,
+                radiance,
+            } => {
                 let [b1, b2] = uniform_triangle(u);
                 let [a, b, c] = *vertices;
                 let p = a * (1.0 - b1 - b2) + b * b1 + c * b2;
-                let cross = (b - a).cross(c - a);
-                let area = 0.5 * cross.length();
-                let normal = cross.normalize();
                 let to = p - point;
                 let distance2 = to.length_squared();
                 let wi = to / distance2.sqrt();
@@ -257,7 +266,7 @@ impl Lights {
                     wi,
                     point: Some(p),
                     radiance: *radiance,
-                    pdf: select * distance2 / (cos * area),
+                    pdf: select * distance2 / (cos * *area),
                     delta: false,
                 }
             }
