@@ -164,13 +164,12 @@ impl Lights {
             let offset = geometry.face_offset(index) as usize;
             for face in 0..object.mesh.indices.len() {
                 light_of_face.insert(offset + face, lights.len());
-                power.push(PI * object.mesh.triangle_area(face) as f32 * luminance(radiance));
-                let vertices = object.mesh.triangle(face);
-                let cross = (vertices[1] - vertices[0]).cross(vertices[2] - vertices[0]);
+                let area = object.mesh.triangle_area(face) as f32;
+                power.push(PI * area * luminance(radiance));
                 lights.push(Light::Triangle {
-                    vertices,
-                    normal: cross.normalize_or_zero(),
-                    area: 0.5 * cross.length(),
+                    vertices: object.mesh.triangle(face),
+                    normal: object.mesh.face_normal(face),
+                    area,
                     radiance,
                 });
             }
