@@ -2,7 +2,8 @@
 
 For every config of an evaluation set (`sss gen-data --evaluation ...`, which
 holds 8192 tracer exits per config), draws 4096 exits from the model (ONNX
-graphs through onnxruntime: the artifact the renderer runs) and compares them
+graphs through onnxruntime, then the model's surface steps onto P = 0: what
+the renderer runs before its projection onto the mesh) and compares them
 with the first 4096 tracer exits by the energy distance
     D^2(X, Y) = 2 E|X - Y| - E|X - X'| - E|Y - Y'|
 (Szekely and Rizzo 2013; zero iff the distributions agree). The noise floor is
@@ -63,9 +64,20 @@ def load_eval_set(data: Path):
             yield dict(zip(columns, row)), features[start], exits[start : start + count]
 
 
+def on_surface(features: np.ndarray, exits, steps: int) -> np.ndarray:
+    """The model's surface steps (model.json ``surface``) on decoded exits, float64."""
+    sys.path.insert(0, str(ROOT))
+    from jax_train import model as model_lib
+
+    coefficients = features[None, : model_lib.NUM_COEFFICIENTS].astype(np.float32)
+    return np.asarray(model_lib.project_to_surface(coefficients, exits, steps), np.float64)
+
+
 def onnx_sampler(model: Path):
-    """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs."""
+    """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs
+    and the surface steps that model.json prescribes."""
     meta = json.loads((model / "model.json").read_text())
+    steps = meta.get("surface", {}).get("steps", 0)
     options = ort.SessionOptions()
     options.intra_op_num_threads = os.cpu_count() or 1
     features_graph = ort.InferenceSession(str(model / meta["graphs"]["features"]["file"]), options)
@@ -74,7 +86,7 @@ def onnx_sampler(model: Path):
     def sample(features, z):
         latent, absorption = features_graph.run(["latent", "absorption"], {"features": features[None, :].astype(np.float32)})
         exits = decoder.run(["exit"], {"latent": np.repeat(latent, len(z), 0), "z": z})[0]
-        return exits.astype(np.float64), float(absorption[0, 0])
+        return on_surface(features, exits, steps), float(absorption[0, 0])
 
     return sample, meta["latent_z"]
 
@@ -91,6 +103,7 @@ def checkpoint_sampler(path: Path):
     from jax_train import train as train_lib
 
     ckpt = train_lib.load_checkpoint(path)
+    steps = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).surface_steps
     arrays = export_lib.graph_params(ckpt.params, data_lib.Standardization.from_json(ckpt.meta["standardization"]))
     features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
     decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
@@ -98,7 +111,7 @@ def checkpoint_sampler(path: Path):
     def sample(features, z):
         latent, absorption = features_graph(features[None, :].astype(np.float32))
         exits = decoder(jnp.repeat(latent, len(z), 0), z)
-        return np.asarray(exits, np.float64), float(absorption[0, 0])
+        return on_surface(features, exits, steps), float(absorption[0, 0])
 
     return sample, model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).latent_dim
 

@@ -17,8 +17,15 @@ Writes into ``--out``:
   the graphs).
 * ``parity.npz``: 256 fixed inputs (few, since models/ ships it) and the JAX
   outputs for them (``features`` [256, 23], ``z`` [256, 4], ``latent``
-  [256, 64], ``absorption`` [256, 1], ``exit`` [256, 3], all float32), for
-  Rust-side parity tests.
+  [256, 64], ``absorption`` [256, 1], ``exit`` [256, 3], ``surface_exit``
+  [256, 3], all float32), for Rust-side parity tests.
+
+Surface steps (``model.json`` ``surface``): with ``ModelConfig.surface_steps``
+> 0 a sampled exit is ``decoder.onnx``'s output after that many damped Newton
+steps onto P = 0 (:func:`model.project_to_surface`). They stay outside the
+graphs: the caller holds P (features c1..c20) and applies them, in Rust as
+in ``bench/model_quality.py``; ``surface_exit`` is their JAX result for the
+parity rows' ``exit``.
 
 B is a dynamic dimension (``dim_param`` "B").
 
@@ -328,6 +335,13 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
             },
         },
         "networks": networks,
+        "surface": {
+            "steps": config.surface_steps,
+            "damping": model_lib.SURFACE_DAMPING,
+            "max_step": model_lib.SURFACE_MAX_STEP,
+            "op": "steps x: exit -= min(1, max_step / |d|) d, d = P grad P / (|grad P|^2 + damping), "
+            "P from features c1..c20; applied by the caller after decoder.onnx",
+        },
         "model": config.to_json(),
         "training": {
             "steps": ckpt.step,
@@ -354,6 +368,7 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
                 "latent": [PARITY_NPZ_SAMPLES, config.feature_dim],
                 "absorption": [PARITY_NPZ_SAMPLES, 1],
                 "exit": [PARITY_NPZ_SAMPLES, model_lib.EXIT_DIM],
+                "surface_exit": [PARITY_NPZ_SAMPLES, model_lib.EXIT_DIM],
             },
             "source": "JAX (float32, CPU) on fixed inputs",
         },
@@ -587,6 +602,10 @@ def export(checkpoint: str | Path, out: str | Path) -> Exported:
             ckpt.meta["dataset_statistics"], config, PARITY_NPZ_SAMPLES, PARITY_NPZ_SEED
         )
         parity = {**parity_in, **jax_outputs(arrays, parity_in["features"], parity_in["z"])}
+        coefficients = parity_in["features"][:, : model_lib.NUM_COEFFICIENTS]
+        parity["surface_exit"] = np.asarray(
+            model_lib.project_to_surface(coefficients, parity["exit"], config.surface_steps)
+        )
         with open(tmp / PARITY_FILE, "wb") as f:
             np.savez(f, **parity)
         diffs = verify(

@@ -13,6 +13,14 @@ Four multilayer perceptrons (Vicini et al. 2019, Sec. 4 "Architecture", Fig. 2):
   exit [B, 3], latent [B, 64]) -> 3 x 64 (ReLU) -> 8, linear, split into mean
   [B, 4] and log-variance [B, 4] of a diagonal Gaussian over z.
 
+Surface steps (``ModelConfig.surface_steps``, no parameters): a sampled exit
+is the decoder's output after a few damped Newton steps onto the zero set of
+the descriptor P (:func:`project_to_surface`). The tracer's exits lie on
+P = 0 exactly; a decoder, a smooth map of a 4D Gaussian, can only put its
+samples near that surface. The steps are part of sampling: training takes
+its gradients through them, and the renderer applies the same steps before
+it projects the exit onto the mesh.
+
 With the default widths the four nets hold 38 092 float32 values, 149 KiB:
 the paper's "~153 KiB of weights" (Sec. 5) matches with the encoder included.
 
@@ -45,6 +53,8 @@ import numpy as np
 
 #: Number of raw input features: c1..c20, alpha_eff', g, 2 (eta - 1.25).
 NUM_FEATURES = 23
+#: Leading features that are P's coefficients c1..c20.
+NUM_COEFFICIENTS = 20
 #: Exit position: 3D point in the scaled incident frame.
 EXIT_DIM = 3
 
@@ -79,6 +89,10 @@ class ModelConfig(NamedTuple):
       encoder_widths: hidden widths of the encoder (3 x 64); a final linear
         layer of width 2 * latent_dim (mean, log-variance) follows.
       latent_dim: dimension of the VAE latent z (4, Sec. 4).
+      surface_steps: damped Newton steps that pull each decoder exit onto
+        P = 0 (:func:`project_to_surface`); 0, the paper's decoder, leaves
+        the exit where the decoder put it. Part of sampling, not a network:
+        no parameters, and the renderer applies the same steps.
     """
 
     num_features: int = NUM_FEATURES
@@ -87,6 +101,7 @@ class ModelConfig(NamedTuple):
     decoder_widths: tuple[int, ...] = (64, 64, 64)
     encoder_widths: tuple[int, ...] = (64, 64, 64)
     latent_dim: int = 4
+    surface_steps: int = 0
 
     @property
     def feature_dim(self) -> int:
@@ -237,6 +252,72 @@ def encoder(params: Params, exits: jax.Array, latent: jax.Array) -> tuple[jax.Ar
     out = mlp(layers, activations("encoder", len(layers)), x)
     mean, log_variance = jnp.split(out, 2, axis=-1)
     return mean, log_variance
+
+
+#: Exponents (of x, y, z) of the monomials of P, in the order of c1..c20
+#: (rust/descriptor/poly.rs): by degree, lexicographic within a degree.
+MONOMIAL_EXPONENTS = np.array(
+    [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [2, 0, 0], [1, 1, 0], [1, 0, 1], [0, 2, 0], [0, 1, 1], [0, 0, 2],
+     [3, 0, 0], [2, 1, 0], [2, 0, 1], [1, 2, 0], [1, 1, 1], [1, 0, 2], [0, 3, 0], [0, 2, 1], [0, 1, 2], [0, 0, 3]]
+)
+#: Damping of the Newton step, in units of |grad P|^2 (the fit makes
+#: |grad P(0)| about 1): keeps the step bounded where grad P vanishes.
+SURFACE_DAMPING = 0.1
+#: Longest Newton step, in sigma_n: a far-off exit moves toward the surface
+#: without jumping across the shape.
+SURFACE_MAX_STEP = 1.0
+
+
+def cubic(coefficients: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """P(x) = sum_k c_k x^e_k and its gradient, in closed form.
+
+    Args:
+      coefficients: c1..c20, [..., 20].
+      x: points, [..., 3] (broadcast against ``coefficients``).
+
+    Returns:
+      (P [...], grad P [..., 3]).
+    """
+    one, zero = jnp.ones_like(x), jnp.zeros_like(x)
+    powers = jnp.stack([one, x, x * x, x * x * x], axis=-2)  # [..., 4, 3]: x^k per axis
+    slopes = jnp.stack([zero, one, 2 * x, 3 * x * x], axis=-2)  # d/dx x^k
+    e = MONOMIAL_EXPONENTS
+    p = [powers[..., e[:, a], a] for a in range(3)]  # [..., 20] each
+    d = [slopes[..., e[:, a], a] for a in range(3)]
+    value = jnp.sum(coefficients * p[0] * p[1] * p[2], axis=-1)
+    grad = jnp.stack(
+        [
+            jnp.sum(coefficients * d[0] * p[1] * p[2], axis=-1),
+            jnp.sum(coefficients * p[0] * d[1] * p[2], axis=-1),
+            jnp.sum(coefficients * p[0] * p[1] * d[2], axis=-1),
+        ],
+        axis=-1,
+    )
+    return value, grad
+
+
+def project_to_surface(coefficients: jax.Array, x: jax.Array, steps: int) -> jax.Array:
+    """Moves points toward the zero set of P by damped Newton steps.
+
+    Each step is x <- x - P(x) grad P(x) / (|grad P(x)|^2 + SURFACE_DAMPING),
+    shortened to at most SURFACE_MAX_STEP. The tracer's exits lie on P = 0;
+    a decoder (a smooth map of a 4D Gaussian) spreads its samples around the
+    surface instead, and these steps take that spread out.
+
+    Args:
+      coefficients: raw c1..c20 of P in the scaled incident frame, [..., 20].
+      x: exits in the same frame (units of sigma_n), [..., 3].
+      steps: number of steps (0 returns ``x``).
+
+    Returns:
+      [..., 3], the same dtype as ``x``.
+    """
+    for _ in range(steps):
+        value, grad = cubic(coefficients, x)
+        step = (value / (jnp.sum(grad * grad, axis=-1) + SURFACE_DAMPING))[..., None] * grad
+        length = jnp.sqrt(jnp.sum(step * step, axis=-1, keepdims=True) + 1e-12)  # floor: finite gradient at 0
+        x = x - step * jnp.minimum(1.0, SURFACE_MAX_STEP / length)
+    return x
 
 
 def named_arrays(params: Params) -> dict[str, np.ndarray]:

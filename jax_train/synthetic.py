@@ -7,7 +7,9 @@ of the features), and the absorption of a sample is
 c1 = 0 as in real data, c2..c20 ~ N(0, 0.3^2), alpha_eff' ~ U(0, 1),
 g ~ U(0, 0.95), 2 (eta - 1.25) ~ U(-0.5, 0.5). Samples come in groups of
 ``exits_per_config`` sharing one config (features and absorption), and every
-``validation_every``-th config goes to the validation split.
+``validation_every``-th config goes to the validation split. With
+``sphere_polynomial`` the coefficients are those of the sphere the exits lie
+on, P = (|x|^2 - radius^2) / (2 radius) (|grad P| = 1 on it), in every config.
 
 Only the files the reader needs are written (features, exits, absorption,
 config_index, split per shard; manifest.json with the training statistics).
@@ -32,6 +34,7 @@ class SyntheticSpec(NamedTuple):
     exits_per_config: int = 16
     validation_every: int = 5
     radius: float = 2.0
+    sphere_polynomial: bool = False
     absorption_base: float = 0.25
     absorption_slope: float = 0.5
     seed: int = 0
@@ -70,6 +73,10 @@ def write_dataset(root: str | Path, spec: SyntheticSpec = SyntheticSpec()) -> Pa
         m = spec.configs_per_shard
         cfg = np.zeros((m, len(data_lib.FEATURE_NAMES)), np.float32)
         cfg[:, 1:20] = 0.3 * rng.standard_normal((m, 19))
+        if spec.sphere_polynomial:
+            cfg[:, :20] = 0.0
+            cfg[:, 0] = -spec.radius / 2
+            cfg[:, [4, 7, 9]] = 1.0 / (2 * spec.radius)  # x^2, y^2, z^2
         cfg[:, 20] = rng.uniform(0.0, 1.0, m)
         cfg[:, 21] = rng.uniform(0.0, 0.95, m)
         cfg[:, 22] = rng.uniform(-0.5, 0.5, m)

@@ -240,12 +240,41 @@ def latent_and_exits(
     return model_lib.feature_net(params, features), exits
 
 
-def prior_samples(params: model_lib.Params, latent: jax.Array, key: jax.Array, m: int) -> jax.Array:
-    """m decoder draws per row with z ~ N(0, I) as at render time: [B, m, 3], standardised."""
+def decode(
+    params: model_lib.Params,
+    latent: jax.Array,
+    z: jax.Array,
+    coefficients: jax.Array,
+    stats: data_lib.Standardization,
+    surface_steps: int,
+) -> jax.Array:
+    """Standardised exits [B, 3] of the decoder, pulled onto P = 0 when ``surface_steps`` > 0.
+
+    The steps act in the raw scaled frame, where P's raw coefficients [B, 20] live.
+    """
+    exits = model_lib.decoder(params, latent, z)
+    if surface_steps == 0:
+        return exits
+    raw = exits * stats.exit_std + stats.exit_mean
+    raw = model_lib.project_to_surface(coefficients, raw, surface_steps)
+    return standardize(raw, stats.exit_mean, stats.exit_std)
+
+
+def prior_samples(
+    params: model_lib.Params,
+    latent: jax.Array,
+    coefficients: jax.Array,
+    key: jax.Array,
+    m: int,
+    stats: data_lib.Standardization,
+    surface_steps: int,
+) -> jax.Array:
+    """m draws per row with z ~ N(0, I) as at render time: [B, m, 3], standardised."""
     b = latent.shape[0]
     k = params["decoder"][0].weight.shape[0] - latent.shape[1]  # z size: decoder input minus latent
     z = jax.random.normal(key, (b * m, k), latent.dtype)
-    return model_lib.decoder(params, jnp.repeat(latent, m, axis=0), z).reshape(b, m, -1)
+    repeat = lambda a: jnp.repeat(a, m, axis=0)  # noqa: E731
+    return decode(params, repeat(latent), z, repeat(coefficients), stats, surface_steps).reshape(b, m, -1)
 
 
 def loss_fn(
@@ -255,6 +284,7 @@ def loss_fn(
     stats: data_lib.Standardization,
     weights: LossWeights,
     objective: Objective = Objective(),
+    surface_steps: int = 0,
 ) -> tuple[jax.Array, Metrics]:
     """The training loss of one batch (module doc), VAE or energy objective.
 
@@ -265,11 +295,13 @@ def loss_fn(
       stats: training-split standardisation.
       weights: loss term weights.
       objective: which exit term.
+      surface_steps: ModelConfig.surface_steps, applied to every decoded exit.
 
     Returns:
       (total loss [], metrics with grad_norm = 0).
     """
     latent, exits = latent_and_exits(params, batch, stats)  # [B, 64], [B, 3]
+    coefficients = batch.features[:, : model_lib.NUM_COEFFICIENTS]
     absorption = model_lib.absorption_net(params, latent)[:, 0]  # [B]
     absorption_error = absorption - batch.absorption
     absorption_mse = jnp.mean(jnp.square(absorption_error))
@@ -278,14 +310,15 @@ def loss_fn(
         mean, log_variance = model_lib.encoder(params, exits, latent)  # [B, 4] x 2
         eps = jax.random.normal(key, mean.shape, mean.dtype)
         z = mean + jnp.exp(0.5 * log_variance) * eps  # reparameterisation trick
-        reconstruction = model_lib.decoder(params, latent, z)  # [B, 3]
+        reconstruction = decode(params, latent, z, coefficients, stats, surface_steps)  # [B, 3]
         kl = jnp.mean(kl_divergence(mean, log_variance))
         exit_mse = jnp.mean(jnp.square(reconstruction - exits))
         score = nan
         exit_term = weights.kl * kl + weights.exit * exit_mse
     elif objective.kind == "energy":
         kl, exit_mse = jnp.zeros((), jnp.float32), nan
-        score = jnp.mean(energy_score(prior_samples(params, latent, key, objective.samples), exits))
+        draws = prior_samples(params, latent, coefficients, key, objective.samples, stats, surface_steps)
+        score = jnp.mean(energy_score(draws, exits))
         exit_term = weights.exit * score
     else:
         raise ValueError(f"unknown objective {objective.kind!r}; expected one of {OBJECTIVES}")
@@ -330,6 +363,7 @@ def make_train_step(
     stats: data_lib.Standardization,
     weights: LossWeights,
     objective: Objective = Objective(),
+    surface_steps: int = 0,
 ) -> Callable[..., tuple[model_lib.Params, optax.OptState, Metrics]]:
     """Builds the pure training step.
 
@@ -339,7 +373,9 @@ def make_train_step(
     """
 
     def train_step(params, opt_state, batch, key):
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(params, batch, key, stats, weights, objective)
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(
+            params, batch, key, stats, weights, objective, surface_steps
+        )
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return params, opt_state, metrics._replace(grad_norm=optax.tree.norm(grads))
@@ -369,7 +405,10 @@ def make_advance(
 
 
 def make_evaluate(
-    stats: data_lib.Standardization, weights: LossWeights, objective: Objective = Objective()
+    stats: data_lib.Standardization,
+    weights: LossWeights,
+    objective: Objective = Objective(),
+    surface_steps: int = 0,
 ) -> Callable[[model_lib.Params, list[data_lib.Batch], jax.Array], dict[str, float]]:
     """Builds ``evaluate(params, batches, key) -> {metric: mean over batches}``.
 
@@ -383,11 +422,14 @@ def make_evaluate(
     """
 
     def eval_batch(params, batch, key):
-        metrics = loss_fn(params, batch, key, stats, weights, objective)[1]
+        metrics = loss_fn(params, batch, key, stats, weights, objective, surface_steps)[1]
         if objective.kind == "energy":
             return metrics
         latent, exits = latent_and_exits(params, batch, stats)  # merged with loss_fn's by XLA
-        draws = prior_samples(params, latent, jax.random.fold_in(key, 1), objective.samples)
+        coefficients = batch.features[:, : model_lib.NUM_COEFFICIENTS]
+        draws = prior_samples(
+            params, latent, coefficients, jax.random.fold_in(key, 1), objective.samples, stats, surface_steps
+        )
         return metrics._replace(energy_score=jnp.mean(energy_score(draws, exits)))
 
     eval_batch = jax.jit(eval_batch)
@@ -522,7 +564,7 @@ def init_source(path: Path, model: model_lib.ModelConfig, manifest_sha256: str) 
       ValueError: other networks or other data than this run's.
     """
     ckpt = load_checkpoint(path)
-    if ckpt.meta["run"]["model"] != json.loads(json.dumps(model.to_json())):
+    if model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).layer_sizes() != model.layer_sizes():
         raise ValueError(f"{path}: --init checkpoint has other networks ({ckpt.meta['run']['model']})")
     if ckpt.meta["run"]["manifest_sha256"] != manifest_sha256:
         raise ValueError(f"{path}: --init checkpoint was trained on other data (manifest hash differs)")
@@ -712,8 +754,9 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     stream = data_lib.BatchStream(dataset.train, opts.seed, opts.batch)
     val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
     val_key = validation_key(opts.seed)
-    advance = make_advance(make_train_step(optimizer, stats, opts.weights, opts.objective))
-    evaluate = make_evaluate(stats, opts.weights, opts.objective)
+    steps = opts.model.surface_steps
+    advance = make_advance(make_train_step(optimizer, stats, opts.weights, opts.objective, steps))
+    evaluate = make_evaluate(stats, opts.weights, opts.objective, steps)
 
     def checkpoint():
         save_checkpoint(
@@ -879,6 +922,12 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         default=LossWeights().absorption,
         help="weight w1 of the absorption MSE (default 5000, the authors')",
     )
+    p.add_argument(
+        "--surface-steps",
+        type=int,
+        default=model_lib.ModelConfig().surface_steps,
+        help="damped Newton steps pulling each decoded exit onto P = 0 (default 0: the paper's decoder)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     a = p.parse_args(argv)
     for name in ("steps", "batch", "log_every", "val_every", "decay_steps", "exit_weight", "absorption_weight"):
@@ -886,6 +935,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
             p.error(f"--{name.replace('_', '-')} must be positive")
     if a.exit_samples < 2:
         p.error("--exit-samples must be at least 2 (the energy score's spread term needs pairs)")
+    if a.surface_steps < 0:
+        p.error("--surface-steps must be at least 0")
     return TrainOptions(
         data=a.data,
         out=a.out,
@@ -897,6 +948,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         objective=Objective(a.objective, a.exit_samples),
+        model=model_lib.ModelConfig(surface_steps=a.surface_steps),
         checkpoint_minutes=a.checkpoint_minutes,
         log_every=a.log_every,
         val_every=a.val_every,

@@ -2,6 +2,9 @@
 //! so that results depend on what is computed, never on which thread or in
 //! which order it runs.
 
+use std::f32::consts::TAU;
+
+use glam::Vec2;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -11,4 +14,11 @@ pub fn stream(seed: u64, a: u64, b: u64) -> Pcg64Mcg {
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     Pcg64Mcg::seed_from_u64(z ^ (z >> 31))
+}
+
+/// Two independent standard normals (Box-Muller) from two uniforms in [0, 1).
+pub fn standard_normals(u: Vec2) -> [f32; 2] {
+    let r = (-2.0 * (1.0 - u.x).ln()).sqrt();
+    let phi = TAU * u.y;
+    [r * phi.cos(), r * phi.sin()]
 }

@@ -549,6 +549,7 @@ impl Prepared {
 pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfModel) -> Result<ModelTraceStats> {
     use crate::dataset::FEATURES;
     use crate::inference::{EXIT, LATENT, Z};
+    use crate::random::standard_normals;
     if config.paths == 0 {
         return Err(Error::Other("--paths must be at least 1".into()));
     }
@@ -593,21 +594,18 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
             features.extend(e.poly.to_f32());
             features.extend(material);
         }
-        let z: Vec<f32> = (0..n * Z)
-            .map(|_| {
-                // Box-Muller on one uniform pair per normal: simple and exact.
-                let (u, v): (f64, f64) = (z_rng.random(), z_rng.random());
-                ((-2.0 * (1.0 - u).ln()).sqrt() * (std::f64::consts::TAU * v).cos()) as f32
-            })
+        let z: Vec<f32> = (0..n * Z / 2)
+            .flat_map(|_| standard_normals(glam::Vec2::new(z_rng.random(), z_rng.random())))
             .collect();
         let (mut latent, mut absorption, mut exit) = (vec![0.0; n * LATENT], vec![0.0; n], vec![0.0; n * EXIT]);
         model.shade(&features, &mut latent, &mut absorption)?;
         model.decode(&latent, &z, &mut exit)?;
+        let surface = model.surface();
         let projected: Vec<Option<DVec3>> = batch
             .par_iter()
             .zip(exit.par_chunks_exact(EXIT))
             .map(|(e, x)| {
-                let local = DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2]));
+                let local = surface.apply(&e.poly, DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2])));
                 let point = e.point + sigma_n * (e.frame * local);
                 let gradient = e.frame * e.poly.gradient(local);
                 crate::descriptor::project(&prepared.bvh, point.as_vec3(), gradient.as_vec3(), reach)

@@ -4,7 +4,7 @@ use glam::{DMat3, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use sss::descriptor::fit::{fit, FitOptions, PointCloud};
-use sss::descriptor::Cubic;
+use sss::descriptor::{Cubic, N_COEFFS};
 
 fn uniform_sphere_direction(rng: &mut Pcg64Mcg) -> DVec3 {
     let z: f64 = rng.random_range(-1.0..1.0);
@@ -75,6 +75,40 @@ fn sphere_zero_set_and_normal() {
 }
 
 /// A flat square: P is linear (nonlinear coefficients below 1e-6) with grad P = n.
+/// The model's surface steps are damped Newton steps: on the unit sphere
+/// P = |x|^2 - 1 they pull points in from outside and out from inside, never
+/// further than max_step per step, and stay put on the surface.
+#[test]
+fn toward_zero_pulls_points_onto_the_unit_sphere() {
+    let mut c = [0.0; N_COEFFS];
+    c[0] = -1.0;
+    for k in [4, 7, 9] {
+        c[k] = 1.0; // x^2, y^2, z^2
+    }
+    let sphere = Cubic(c);
+    let mut rng = Pcg64Mcg::seed_from_u64(11);
+    for _ in 0..200 {
+        let d = uniform_sphere_direction(&mut rng);
+        let r: f64 = rng.random_range(0.3..4.0);
+        let p = d * r;
+        let q = sphere.toward_zero(p, 6, 1e-3, 1.0);
+        assert!((q.length() - 1.0).abs() < 1e-3, "r {r}: ended at radius {}", q.length());
+        assert!(q.normalize().dot(d) > 1.0 - 1e-9, "left the radial line");
+        let one = sphere.toward_zero(p, 1, 1e-3, 0.5);
+        assert!((one - p).length() <= 0.5 + 1e-12, "step longer than max_step");
+        assert!(
+            (one.length() - 1.0).abs() < (r - 1.0).abs() + 1e-12,
+            "step away from the surface"
+        );
+    }
+    let on = DVec3::new(0.0, 0.6, 0.8);
+    assert!((sphere.toward_zero(on, 3, 0.1, 1.0) - on).length() < 1e-12);
+    assert_eq!(
+        sphere.toward_zero(DVec3::new(3.0, 1.0, 2.0), 0, 0.1, 1.0),
+        DVec3::new(3.0, 1.0, 2.0)
+    );
+}
+
 #[test]
 fn plane_is_linear() {
     let s = 50.0f32;

@@ -5,9 +5,11 @@
 
 use std::path::{Path, PathBuf};
 
+use glam::DVec3;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use sss::descriptor::{Cubic, N_COEFFS};
 use sss::inference::{BssrdfModel, NativeBackend, OrtBackend, EXIT, LATENT, Z};
 
 /// Largest accepted difference on latent features, absorption and exits,
@@ -75,6 +77,24 @@ fn parity_with_jax() {
             max_diff(&e, &exit)
         );
     }
+    // The surface steps, which the caller applies to decoded exits, against JAX's.
+    let surface_exit = read(&mut npz, "surface_exit.npy");
+    let surface = native.surface();
+    assert_eq!(surface, ort.surface());
+    let stepped: Vec<f32> = features
+        .chunks_exact(23)
+        .zip(exit.chunks_exact(EXIT))
+        .flat_map(|(f, e)| {
+            let poly = Cubic::from_f32(f[..N_COEFFS].try_into().unwrap());
+            let local = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+            surface.apply(&poly, local).as_vec3().to_array()
+        })
+        .collect();
+    assert!(
+        max_diff(&stepped, &surface_exit) <= TOLERANCE,
+        "surface steps off by {}",
+        max_diff(&stepped, &surface_exit)
+    );
 }
 
 /// Native vs ONNX Runtime on `features` rows with random z; returns the max differences.
@@ -201,6 +221,17 @@ fn broken_models_are_clear_errors() {
     meta["version"] = serde_json::json!(99);
     std::fs::write(dir.join("model.json"), meta.to_string()).unwrap();
     assert!(load_error(&dir).0.contains("version 99"));
+    // Surface steps that cannot be a model's: negative damping.
+    let dir = model_copy("surface");
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("model.json")).unwrap()).unwrap();
+    meta["surface"]["damping"] = serde_json::json!(-1.0);
+    std::fs::write(dir.join("model.json"), meta.to_string()).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("surface steps") && ort.contains("surface steps"),
+        "{native}"
+    );
     // An initializer that model.json names but the graph lacks.
     let dir = model_copy("names");
     let meta = std::fs::read_to_string(dir.join("model.json")).unwrap();

@@ -157,6 +157,19 @@ impl Cubic {
         DVec3::new(dot(&self.0, &dx), dot(&self.0, &dy), dot(&self.0, &dz))
     }
 
+    /// Moves p toward the zero set by `steps` damped Newton steps,
+    /// p <- p - P grad P / (|grad P|^2 + damping), each at most `max_step` long:
+    /// the learned model's surface steps (jax_train/model.py `project_to_surface`).
+    pub fn toward_zero(&self, mut p: DVec3, steps: u32, damping: f64, max_step: f64) -> DVec3 {
+        for _ in 0..steps {
+            let gradient = self.gradient(p);
+            let step = gradient * (self.eval(p) / (gradient.length_squared() + damping));
+            let length = (step.length_squared() + 1e-12).sqrt();
+            p -= step * (max_step / length).min(1.0);
+        }
+        p
+    }
+
     /// The same polynomial expressed in another frame: with q = old_from_new * p,
     /// the result R satisfies R(p) = self(q) for all p.
     pub fn rotated(&self, old_from_new: DMat3) -> Cubic {

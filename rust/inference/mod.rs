@@ -19,7 +19,7 @@ use std::path::Path;
 use crate::dataset::FEATURES;
 use crate::error::{Error, Result};
 use mlp::Isa;
-pub use model::{ModelFiles, EXIT, LATENT, Z};
+pub use model::{ModelFiles, SurfaceSteps, EXIT, LATENT, Z};
 use native::Mlp;
 use onnx_runtime::OrtGraph;
 
@@ -29,6 +29,9 @@ pub trait BssrdfModel: Send {
     fn shade(&mut self, features: &[f32], latent: &mut [f32], absorption: &mut [f32]) -> Result<()>;
     /// latent [B, 64], z [B, 4] -> exit [B, 3] in the scaled incident frame.
     fn decode(&mut self, latent: &[f32], z: &[f32], exit: &mut [f32]) -> Result<()>;
+    /// The steps that pull each decoded exit onto the descriptor's P = 0,
+    /// which the caller applies (it holds the polynomials).
+    fn surface(&self) -> SurfaceSteps;
     fn name(&self) -> &'static str;
     /// Multiply-adds of one `shade` row and of one `decode` row.
     fn macs(&self) -> [usize; 2];
@@ -67,6 +70,7 @@ pub struct NativeBackend {
     feature_net: Mlp,
     absorption_net: Mlp,
     decoder: Mlp,
+    surface: SurfaceSteps,
     isa: Isa,
     /// [latent | z] rows assembled for the decoder; grows, never shrinks.
     decoder_input: Vec<f32>,
@@ -85,6 +89,7 @@ impl NativeBackend {
             feature_net,
             absorption_net,
             decoder,
+            surface: files.metadata.surface,
             isa: Isa::detect(),
             decoder_input: Vec::new(),
         })
@@ -128,6 +133,10 @@ impl BssrdfModel for NativeBackend {
         Ok(())
     }
 
+    fn surface(&self) -> SurfaceSteps {
+        self.surface
+    }
+
     fn name(&self) -> &'static str {
         "native"
     }
@@ -144,6 +153,7 @@ impl BssrdfModel for NativeBackend {
 pub struct OrtBackend {
     features: OrtGraph,
     decoder: OrtGraph,
+    surface: SurfaceSteps,
     macs: [usize; 2],
 }
 
@@ -160,6 +170,7 @@ impl OrtBackend {
         Ok(OrtBackend {
             features: OrtGraph::load(&files.features_graph(), threads)?,
             decoder: OrtGraph::load(&files.decoder_graph(), threads)?,
+            surface: files.metadata.surface,
             macs: [feature_net.macs() + absorption_net.macs(), decoder.macs()],
         })
     }
@@ -193,6 +204,10 @@ impl BssrdfModel for OrtBackend {
             &[("latent", latent, LATENT), ("z", z, Z)],
             &mut [("exit", exit, EXIT)],
         )
+    }
+
+    fn surface(&self) -> SurfaceSteps {
+        self.surface
     }
 
     fn name(&self) -> &'static str {

@@ -4,12 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
+use glam::DVec3;
 use serde::Deserialize;
 
 use super::mlp::{Activation, Dense};
 use super::native::Mlp;
 use super::onnx_weights::{read_tensors, Tensor};
 use crate::dataset::FEATURES;
+use crate::descriptor::Cubic;
 use crate::error::{Error, Result};
 
 /// model.json format version this build reads.
@@ -18,6 +20,8 @@ pub const METADATA_VERSION: u32 = 1;
 pub const LATENT: usize = 64;
 pub const Z: usize = 4;
 pub const EXIT: usize = 3;
+/// More surface steps than this is a corrupt model.json, not a design.
+const MAX_SURFACE_STEPS: u32 = 16;
 
 #[derive(Debug, Deserialize)]
 struct Names {
@@ -77,6 +81,36 @@ struct Networks {
     decoder: Network,
 }
 
+/// How decoded exits are pulled onto P = 0 before projection onto the mesh
+/// (model.json `surface`; absent: none, the paper's decoder).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+pub struct SurfaceSteps {
+    /// Damped Newton steps (0: the exit stays where the decoder put it).
+    pub steps: u32,
+    /// Added to |grad P|^2 in each step's denominator.
+    pub damping: f64,
+    /// Longest step, in sigma_n.
+    pub max_step: f64,
+}
+
+impl Default for SurfaceSteps {
+    fn default() -> Self {
+        SurfaceSteps {
+            steps: 0,
+            damping: 1.0,
+            max_step: 1.0,
+        }
+    }
+}
+
+impl SurfaceSteps {
+    /// A decoded exit `local` (scaled incident frame) after the steps on `poly`,
+    /// the descriptor in that frame.
+    pub fn apply(&self, poly: &Cubic, local: DVec3) -> DVec3 {
+        poly.toward_zero(local, self.steps, self.damping, self.max_step)
+    }
+}
+
 /// The parts of model.json that inference relies on.
 #[derive(Debug, Deserialize)]
 pub struct Metadata {
@@ -88,6 +122,8 @@ pub struct Metadata {
     latent_z: usize,
     pub graphs: Graphs,
     networks: Networks,
+    #[serde(default)]
+    pub surface: SurfaceSteps,
 }
 
 /// A model directory: its metadata, validated.
@@ -122,6 +158,15 @@ impl ModelFiles {
             return mismatch(format!(
                 "latent sizes {} and {} (this build expects {LATENT} and {Z})",
                 metadata.latent_features, metadata.latent_z
+            ));
+        }
+        let surface = metadata.surface;
+        if surface.steps > MAX_SURFACE_STEPS
+            || !(surface.damping.is_finite() && surface.damping > 0.0)
+            || !(surface.max_step.is_finite() && surface.max_step > 0.0)
+        {
+            return mismatch(format!(
+                "surface steps {surface:?}: want at most {MAX_SURFACE_STEPS} steps, positive finite damping and max_step"
             ));
         }
         Ok(ModelFiles {

@@ -51,13 +51,6 @@ pub fn power_heuristic(pdf: f32, other: f32) -> f32 {
     }
 }
 
-/// Two independent standard normals (Box-Muller) from two uniforms in [0, 1).
-pub fn standard_normals(u: Vec2) -> [f32; 2] {
-    let r = (-2.0 * (1.0 - u.x).ln()).sqrt();
-    let phi = TAU * u.y;
-    [r * phi.cos(), r * phi.sin()]
-}
-
 /// A piecewise-constant distribution over `n` bins, sampled by inverting its CDF.
 #[derive(Clone, Debug)]
 pub struct Distribution1D {

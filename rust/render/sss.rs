@@ -24,7 +24,6 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use super::bsdf::ExitLobe;
-use super::sampling::standard_normals;
 use super::scene::{Scene, Surface};
 use crate::dataset::FEATURES;
 use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
@@ -32,6 +31,7 @@ use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
 use crate::medium::Medium;
+use crate::random::standard_normals;
 use crate::volpath::walk::WalkMedium;
 use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
 
@@ -378,13 +378,15 @@ impl Subsurface {
         stats.inference += start.elapsed();
 
         let start = Instant::now();
+        let surface = model.surface();
         let exits: Vec<(Exit, bool)> = queries
             .par_iter()
             .zip(&locals)
             .zip(exit.par_chunks_exact(EXIT))
             .zip(absorption.par_iter())
             .map(|(((q, local_frame), e), &a)| {
-                let local = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+                let decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+                let local = surface.apply(&local_frame.1, decoded);
                 if !local.is_finite() || !a.is_finite() {
                     return (Exit::Lost, true);
                 }

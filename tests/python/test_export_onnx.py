@@ -28,15 +28,17 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A briefly trained checkpoint (the parameters are no longer the init's) and its export."""
+    """A briefly trained checkpoint (the parameters are no longer the init's) and its export,
+    with two surface steps."""
     root = tmp_path_factory.mktemp("export")
     data = synthetic.write_dataset(
         root / "data", synthetic.SyntheticSpec(shards=2, configs_per_shard=64, exits_per_config=4)
     )
     train_lib.train(
         train_lib.TrainOptions(
-            data=data, out=root / "run", steps=60, batch=64, val_every=30, progress=False
-        )
+            data=data, out=root / "run", steps=60, batch=64, val_every=30, progress=False,
+            model=model_lib.ModelConfig(surface_steps=2),
+        )  # fmt: skip
     )
     ckpt = root / "run" / "checkpoint.npz"
     result = export_lib.export(ckpt, root / "models")
@@ -199,6 +201,11 @@ def test_parity_npz_reproduces(trained):
     want = reference(ckpt, parity["features"], parity["z"])
     for k in ("latent", "absorption", "exit"):
         np.testing.assert_allclose(parity[k], want[k], rtol=0, atol=1e-6)
+    # The surface steps that model.json prescribes, on the parity exits (what Rust checks).
+    assert meta["surface"]["steps"] == 2 and meta["surface"]["damping"] == model_lib.SURFACE_DAMPING
+    stepped = model_lib.project_to_surface(parity["features"][:, :20], parity["exit"], 2)
+    np.testing.assert_allclose(parity["surface_exit"], stepped, rtol=0, atol=1e-6)
+    assert np.abs(parity["surface_exit"] - parity["exit"]).max() > 1e-2
     s = sessions(models)
     latent, absorption = s["features"].run(None, {"features": parity["features"]})
     (exit_,) = s["decoder"].run(None, {"latent": parity["latent"], "z": parity["z"]})

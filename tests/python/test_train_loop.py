@@ -118,6 +118,34 @@ def test_energy_objective_samples_the_known_answer(tmp_path):
     assert np.linalg.norm(directions.mean(0)) < 0.1  # uniform: mean of unit vectors ~ 0
 
 
+def test_surface_steps_land_samples_on_the_polynomial(tmp_path):
+    # The features carry the cubic of the sphere the exits lie on: after training with
+    # two surface steps, every draw sits on the sphere, spread uniformly over it.
+    spec = synthetic.SyntheticSpec(
+        shards=2, configs_per_shard=256, exits_per_config=16, radius=2.0, sphere_polynomial=True
+    )
+    root = synthetic.write_dataset(tmp_path / "data", spec)
+    objective = train_lib.Objective("energy", samples=8)
+    stepped = model_lib.ModelConfig(surface_steps=2)
+    state, history = train_lib.train(
+        options(root, tmp_path / "run", 800, batch=256, val_every=800, objective=objective, model=stepped)
+    )
+    ds = data_lib.load_dataset(root)
+    s, v = ds.standardization, ds.validation
+    latent = model_lib.feature_net(
+        state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
+    )
+    z = jax.random.normal(jax.random.key(5), (v.size, 4))
+    decoded = np.asarray(model_lib.decoder(state.params, latent, z)) * s.exit_std + s.exit_mean
+    exits = np.asarray(model_lib.project_to_surface(v.features[:, :20], decoded, 2))
+    radius = np.linalg.norm(exits, axis=1)
+    assert np.percentile(np.abs(radius - spec.radius), 90) < 0.01 * spec.radius
+    assert np.linalg.norm((exits / radius[:, None]).mean(0)) < 0.1
+    # The validation score is the loss's own, surface steps included.
+    rows = [r for r in history if r["split"] == "train"]
+    assert rows[-1]["energy_score"] < rows[0]["energy_score"]
+
+
 def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
     return [np.asarray(x) for x in jax.tree_util.tree_leaves((state.params, state.opt_state))] + [
         np.asarray(jax.random.key_data(state.key))
@@ -212,6 +240,10 @@ def test_init_starts_a_new_run_from_another_runs_parameters(small, sphere, tmp_p
         train_lib.train(options(small, tmp_path / "narrow", 1, batch=64, init=path, model=narrow))
     with pytest.raises(ValueError, match="other data"):
         train_lib.train(options(sphere[1], tmp_path / "other", 1, batch=64, init=path))
+    # Surface steps have no parameters: a run with them starts from a run without.
+    stepped = model_lib.ModelConfig(surface_steps=2)
+    state, _ = train_lib.train(options(small, tmp_path / "stepped", 1, batch=64, init=path, model=stepped, schedule=tiny))
+    assert state.step == 1
     assert train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--init", "c.npz"]).init == Path("c.npz")
 
 

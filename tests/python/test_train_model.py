@@ -272,3 +272,38 @@ def test_train_step_is_pure_and_lowers_the_loss(params):
     for i in range(30):
         p, s, m = step(p, s, batch, jax.random.key(i))
     assert float(m.loss) < 0.5 * float(m1.loss)
+
+
+def test_cubic_gradient_is_the_autodiff_gradient():
+    rng = np.random.default_rng(4)
+    c = jnp.asarray(rng.normal(size=(64, 20)), jnp.float32)
+    x = jnp.asarray(rng.normal(size=(64, 3)), jnp.float32)
+    value, grad = model_lib.cubic(c, x)
+    autodiff = jax.vmap(jax.grad(lambda c, x: model_lib.cubic(c, x)[0], argnums=1))(c, x)
+    np.testing.assert_allclose(grad, autodiff, rtol=1e-5, atol=1e-5)
+    # c_k times monomial k, one at a time: the order of rust/descriptor/poly.rs.
+    p = np.array([0.5, -1.5, 2.0])
+    for k, (a, b, e) in enumerate(model_lib.MONOMIAL_EXPONENTS):
+        unit = jnp.zeros(20).at[k].set(1.0)
+        assert float(model_lib.cubic(unit, jnp.asarray(p))[0]) == pytest.approx(p[0] ** a * p[1] ** b * p[2] ** e)
+
+
+def test_surface_steps_pull_points_onto_the_unit_sphere():
+    # P = |x|^2 - 1: damped Newton moves radially toward radius 1, at most SURFACE_MAX_STEP a step.
+    c = jnp.zeros(20).at[0].set(-1.0).at[jnp.array([4, 7, 9])].set(1.0)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(500, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    x = d * rng.uniform(0.3, 4.0, (500, 1))
+    after = np.asarray(model_lib.project_to_surface(c, jnp.asarray(x, jnp.float32), 6))
+    np.testing.assert_allclose(np.linalg.norm(after, axis=1), 1.0, atol=1e-3)
+    np.testing.assert_allclose(after / np.linalg.norm(after, axis=1, keepdims=True), d, atol=1e-5)
+    one = np.asarray(model_lib.project_to_surface(c, jnp.asarray(x, jnp.float32), 1))
+    assert np.linalg.norm(one - x, axis=1).max() <= model_lib.SURFACE_MAX_STEP + 1e-5
+    assert np.all(np.abs(np.linalg.norm(one, axis=1) - 1) <= np.abs(np.linalg.norm(x, axis=1) - 1) + 1e-6)
+    x32 = np.asarray(x, np.float32)
+    np.testing.assert_array_equal(model_lib.project_to_surface(c, jnp.asarray(x32), 0), x32)
+    # Gradients through the steps stay finite, also for points already on the surface.
+    on = jnp.asarray(d, jnp.float32)
+    grad = jax.grad(lambda x: model_lib.project_to_surface(c, x, 2).sum())(on)
+    assert np.isfinite(np.asarray(grad)).all()
