@@ -67,6 +67,7 @@ import io
 import json
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -957,9 +958,17 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
     )
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
     opts = parse_args(argv)
+    # SIGTERM, and SIGINT also where a shell started the run in the background
+    # (which ignores SIGINT), stop the run like Ctrl-C: checkpoint, then exit.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         state, history = train(opts)
     except (data_lib.DataError, ValueError, FloatingPointError) as e:

@@ -1,6 +1,6 @@
 //! Counter-based random streams: one independent generator per (seed, a, b),
 //! so that results depend on what is computed, never on which thread or in
-//! which order it runs.
+//! which order it runs; and the standard normals the model's z is drawn from.
 
 use std::f32::consts::TAU;
 

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import csv
 import os
+import re
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import jax
@@ -285,3 +289,32 @@ def test_cli_trains_on_gen_data_output_and_resumes(sss_bin, tmp_path):
     assert second.returncode == 0, second.stderr
     assert "resuming" in second.stderr and '"step": 30' in second.stdout
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz", "log.csv", "loss.png"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signals_checkpoint_and_exit(small, tmp_path, sig):
+    # SIGINT is ignored as in a shell's background job: train.py re-arms it.
+    out = tmp_path / "run"
+    cmd = [PYTHON, str(REPO / "jax_train" / "train.py"), "--data", str(small), "--out", str(out), "--batch", "64",
+           "--steps", "100000000", "--val-every", "100000000"]  # fmt: skip
+    env = dict(
+        os.environ,
+        JAX_COMPILATION_CACHE_DIR=str(JAX_CACHE),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+    )
+    # "trap '' INT" ignores SIGINT as a shell does for a background job; exec keeps the pid.
+    shell = "trap '' INT; exec " + " ".join(f"'{c}'" for c in cmd)
+    proc = subprocess.Popen(["bash", "-c", shell], stderr=subprocess.PIPE, text=True, env=env)
+    stderr: list[str] = []
+    reader = threading.Thread(target=lambda: stderr.extend(iter(lambda: proc.stderr.read(1), "")), daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 120
+    stepping = re.compile(r"[0-9]step/s")  # the progress bar's rate: training steps are running
+    while not stepping.search("".join(stderr)) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert stepping.search("".join(stderr)), "".join(stderr)
+    proc.send_signal(sig)
+    assert proc.wait(timeout=180) == 130
+    reader.join(timeout=10)
+    assert "interrupted: checkpoint at step" in "".join(stderr)
+    assert train_lib.load_checkpoint(out / "checkpoint.npz").step > 0

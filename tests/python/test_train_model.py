@@ -206,10 +206,19 @@ def test_energy_loss_is_weighted_score_plus_absorption(params):
     assert float(m.kl) == 0 and np.isnan(float(m.exit_mse))
     # The score is that of 4 prior draws through the decoder, as at render time.
     latent = model_lib.feature_net(params, jnp.asarray(batch.features))
-    draws = train_lib.prior_samples(params, latent, key, 4)
+    coefficients = jnp.asarray(batch.features[:, :20])
+    draws = train_lib.prior_samples(params, latent, coefficients, key, 4, stats, 0)
     assert draws.shape == (32, 4, 3)
     want = float(jnp.mean(train_lib.energy_score(draws, jnp.asarray(batch.exits))))
     assert float(m.energy_score) == pytest.approx(want, rel=1e-6)
+    # With surface steps the same draws are stepped in the raw frame, then scored.
+    _, stepped = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(exit=10.0), objective, 2)
+    raw = draws * stats.exit_std + stats.exit_mean
+    moved = model_lib.project_to_surface(coefficients[:, None, :], raw, 2)
+    want = float(jnp.mean(train_lib.energy_score(train_lib.standardize(moved, stats.exit_mean, stats.exit_std),
+                                                 jnp.asarray(batch.exits))))  # fmt: skip
+    assert float(stepped.energy_score) == pytest.approx(want, rel=1e-5)
+    assert abs(float(stepped.energy_score) - float(m.energy_score)) > 1e-3
     with pytest.raises(ValueError, match="unknown objective 'flow'"):
         train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(), train_lib.Objective("flow"))
 
