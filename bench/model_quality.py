@@ -64,20 +64,26 @@ def load_eval_set(data: Path):
             yield dict(zip(columns, row)), features[start], exits[start : start + count]
 
 
-def on_surface(features: np.ndarray, exits, steps: int) -> np.ndarray:
-    """The model's surface steps (model.json ``surface``) on decoded exits, float64."""
+def surface_stepper(steps: int):
+    """``(features [23], exits [n, 3]) -> exits float64`` after the model's surface steps
+    (model.json ``surface``); built once per sampler, importing JAX only when there are steps."""
+    if steps == 0:
+        return lambda features, exits: np.asarray(exits, np.float64)
     sys.path.insert(0, str(ROOT))
     from jax_train import model as model_lib
 
-    coefficients = features[None, : model_lib.NUM_COEFFICIENTS].astype(np.float32)
-    return np.asarray(model_lib.project_to_surface(coefficients, exits, steps), np.float64)
+    def apply(features, exits):
+        coefficients = features[None, : model_lib.NUM_COEFFICIENTS].astype(np.float32)
+        return np.asarray(model_lib.project_to_surface(coefficients, exits, steps), np.float64)
+
+    return apply
 
 
 def onnx_sampler(model: Path):
     """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs
     and the surface steps that model.json prescribes."""
     meta = json.loads((model / "model.json").read_text())
-    steps = meta.get("surface", {}).get("steps", 0)
+    on_surface = surface_stepper(meta.get("surface", {}).get("steps", 0))
     options = ort.SessionOptions()
     options.intra_op_num_threads = os.cpu_count() or 1
     features_graph = ort.InferenceSession(str(model / meta["graphs"]["features"]["file"]), options)
@@ -86,7 +92,7 @@ def onnx_sampler(model: Path):
     def sample(features, z):
         latent, absorption = features_graph.run(["latent", "absorption"], {"features": features[None, :].astype(np.float32)})
         exits = decoder.run(["exit"], {"latent": np.repeat(latent, len(z), 0), "z": z})[0]
-        return on_surface(features, exits, steps), float(absorption[0, 0])
+        return on_surface(features, exits), float(absorption[0, 0])
 
     return sample, meta["latent_z"]
 
@@ -103,7 +109,8 @@ def checkpoint_sampler(path: Path):
     from jax_train import train as train_lib
 
     ckpt = train_lib.load_checkpoint(path)
-    steps = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).surface_steps
+    config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
+    on_surface = surface_stepper(config.surface_steps)
     arrays = export_lib.graph_params(ckpt.params, data_lib.Standardization.from_json(ckpt.meta["standardization"]))
     features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
     decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
@@ -111,9 +118,9 @@ def checkpoint_sampler(path: Path):
     def sample(features, z):
         latent, absorption = features_graph(features[None, :].astype(np.float32))
         exits = decoder(jnp.repeat(latent, len(z), 0), z)
-        return on_surface(features, exits, steps), float(absorption[0, 0])
+        return on_surface(features, exits), float(absorption[0, 0])
 
-    return sample, model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).latent_dim
+    return sample, config.latent_dim
 
 
 def bucket_of(albedo_eff: float, g: float) -> str:
