@@ -25,7 +25,9 @@ Surface steps (``model.json`` ``surface``): with ``ModelConfig.surface_steps``
 steps onto P = 0 (:func:`model.project_to_surface`). They stay outside the
 graphs: the caller holds P (features c1..c20) and applies them, in Rust as
 in ``bench/model_quality.py``; ``surface_exit`` is their JAX result for the
-parity rows' ``exit``.
+parity rows' ``exit``. ``--surface-steps K`` exports K steps instead of the
+training run's: the steps have no parameters, and more of them bring a sample
+closer to P = 0 (``surface.trained_steps`` keeps the training count).
 
 B is a dynamic dimension (``dim_param`` "B").
 
@@ -89,6 +91,8 @@ VERIFY_SEED = 1
 PARITY_NPZ_SEED = 2
 PARITY_NPZ_SAMPLES = 256
 OPSET = 23
+#: Most surface steps a model may prescribe (``rust/inference/model.rs`` refuses more).
+MAX_SURFACE_STEPS = 16
 
 #: The networks of each graph, in evaluation order.
 GRAPH_NETS = {"features": ("feature_net", "absorption_net"), "decoder": ("decoder",)}
@@ -243,7 +247,9 @@ def _io(names_shapes: list[tuple[str, int]]) -> list[dict]:
     return [{"name": n, "shape": ["B", w], "dtype": "float32"} for n, w in names_shapes]
 
 
-def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.ndarray]]) -> dict:
+def build_metadata(
+    ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.ndarray]], surface_steps: int
+) -> dict:
     """The model.json contents for a checkpoint (without the parity numbers)."""
     run = ckpt.meta["run"]
     config = model_lib.ModelConfig.from_json(run["model"])
@@ -336,7 +342,8 @@ def build_metadata(ckpt: train_lib.Checkpoint, arrays: dict[str, dict[str, np.nd
         },
         "networks": networks,
         "surface": {
-            "steps": config.surface_steps,
+            "steps": surface_steps,
+            "trained_steps": config.surface_steps,
             "damping": model_lib.SURFACE_DAMPING,
             "max_step": model_lib.SURFACE_MAX_STEP,
             "op": "steps x: exit -= min(1, max_step / |d|) d, d = P grad P / (|grad P|^2 + damping), "
@@ -577,8 +584,10 @@ def verify(model_dir: Path, meta: dict, arrays, inputs: dict[str, np.ndarray]) -
     return diffs
 
 
-def export(checkpoint: str | Path, out: str | Path) -> Exported:
+def export(checkpoint: str | Path, out: str | Path, surface_steps: int | None = None) -> Exported:
     """Converts, verifies and writes a checkpoint's model into ``out``.
+
+    ``surface_steps``: the steps the model prescribes (default: the training run's).
 
     Raises:
       ExportError: conversion or verification failed (``out`` is left as it was).
@@ -587,6 +596,9 @@ def export(checkpoint: str | Path, out: str | Path) -> Exported:
     ckpt = train_lib.load_checkpoint(checkpoint)
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
+    surface_steps = config.surface_steps if surface_steps is None else surface_steps
+    if not 0 <= surface_steps <= MAX_SURFACE_STEPS:
+        raise ExportError(f"--surface-steps {surface_steps}: outside 0..{MAX_SURFACE_STEPS} (the renderer's limit)")
     arrays = graph_params(ckpt.params, stats)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -594,7 +606,7 @@ def export(checkpoint: str | Path, out: str | Path) -> Exported:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
-        meta = build_metadata(ckpt, arrays)
+        meta = build_metadata(ckpt, arrays, surface_steps)
         for graph in GRAPH_NETS:
             proto = convert(graph, arrays[graph], config)
             (tmp / GRAPH_FILES[graph]).write_bytes(proto.SerializeToString())
@@ -604,7 +616,7 @@ def export(checkpoint: str | Path, out: str | Path) -> Exported:
         parity = {**parity_in, **jax_outputs(arrays, parity_in["features"], parity_in["z"])}
         coefficients = parity_in["features"][:, : model_lib.NUM_COEFFICIENTS]
         parity["surface_exit"] = np.asarray(
-            model_lib.project_to_surface(coefficients, parity["exit"], config.surface_steps)
+            model_lib.project_to_surface(coefficients, parity["exit"], surface_steps)
         )
         with open(tmp / PARITY_FILE, "wb") as f:
             np.savez(f, **parity)
@@ -637,9 +649,12 @@ def main(argv: list[str] | None = None) -> int:
         "--checkpoint", type=Path, required=True, help="checkpoint.npz written by train.py"
     )
     p.add_argument("--out", type=Path, required=True, help="model folder (e.g. models/)")
+    p.add_argument(
+        "--surface-steps", type=int, default=None, help="surface steps the model prescribes (default: the training run's)"
+    )
     a = p.parse_args(argv)
     try:
-        result = export(a.checkpoint, a.out)
+        result = export(a.checkpoint, a.out, a.surface_steps)
     except (ExportError, ModelMismatchError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

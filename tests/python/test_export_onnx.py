@@ -300,6 +300,24 @@ def test_a_model_that_fails_verification_is_not_written(trained, tmp_path, monke
     } == before  # untouched, no temp folder left
 
 
+def test_surface_steps_override(trained, tmp_path):
+    # --surface-steps sets the steps the model prescribes and the parity rows' surface_exit;
+    # the training count stays on record. Beyond the renderer's limit nothing is written.
+    out = tmp_path / "models"
+    assert export_lib.main(["--checkpoint", str(trained["checkpoint"]), "--out", str(out), "--surface-steps", "5"]) == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["surface"]["steps"] == 5 and meta["surface"]["trained_steps"] == 2
+    with np.load(out / "parity.npz") as f:
+        stepped = model_lib.project_to_surface(f["features"][:, :20], f["exit"], 5)
+        np.testing.assert_allclose(f["surface_exit"], stepped, rtol=0, atol=1e-6)
+        two = model_lib.project_to_surface(f["features"][:, :20], f["exit"], 2)
+        assert np.abs(f["surface_exit"] - two).max() > 1e-4
+    refused = tmp_path / "refused"
+    with pytest.raises(export_lib.ExportError, match="outside 0..16"):
+        export_lib.export(trained["checkpoint"], refused, export_lib.MAX_SURFACE_STEPS + 1)
+    assert not (refused / "model.json").exists()
+
+
 def test_cli_exports(trained, tmp_path, capsys):
     # In-process main(): a subprocess would spend ~12 s importing jax2onnx's plugins again.
     out = tmp_path / "cli-models"
