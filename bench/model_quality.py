@@ -17,6 +17,8 @@ mean absolute error against the config's 1024-path estimate.
 bucket, seen along the incident frame's z (the refracted direction).
 `--checkpoint` samples a training checkpoint in JAX instead (the exported
 graphs compute the same to ~1e-6): for comparing runs before exporting one.
+`--surface-steps K` applies K surface steps instead of the model's (what
+`export.py --surface-steps K` would ship).
 
 Prints a markdown table per material bucket and shape kind.
 """
@@ -79,11 +81,11 @@ def surface_stepper(steps: int):
     return apply
 
 
-def onnx_sampler(model: Path):
+def onnx_sampler(model: Path, steps: int | None):
     """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs
-    and the surface steps that model.json prescribes."""
+    and ``steps`` surface steps (None: those that model.json prescribes)."""
     meta = json.loads((model / "model.json").read_text())
-    on_surface = surface_stepper(meta.get("surface", {}).get("steps", 0))
+    on_surface = surface_stepper(meta.get("surface", {}).get("steps", 0) if steps is None else steps)
     options = ort.SessionOptions()
     options.intra_op_num_threads = os.cpu_count() or 1
     features_graph = ort.InferenceSession(str(model / meta["graphs"]["features"]["file"]), options)
@@ -97,8 +99,9 @@ def onnx_sampler(model: Path):
     return sample, meta["latent_z"]
 
 
-def checkpoint_sampler(path: Path):
-    """The same from a training checkpoint: export's render-time functions, in JAX."""
+def checkpoint_sampler(path: Path, steps: int | None):
+    """The same from a training checkpoint: export's render-time functions, in JAX
+    (None: the training run's surface steps)."""
     import jax
     import jax.numpy as jnp
 
@@ -110,7 +113,7 @@ def checkpoint_sampler(path: Path):
 
     ckpt = train_lib.load_checkpoint(path)
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
-    on_surface = surface_stepper(config.surface_steps)
+    on_surface = surface_stepper(config.surface_steps if steps is None else steps)
     arrays = export_lib.graph_params(ckpt.params, data_lib.Standardization.from_json(ckpt.meta["standardization"]))
     features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
     decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
@@ -166,11 +169,16 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--configs", type=int, default=None, help="evaluate only the first N configs")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--surface-steps", type=int, default=None,
+                        help="surface steps to apply (default: the model's, or the checkpoint's training count)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=None, help="PNG of tracer vs model exits per bucket")
     args = parser.parse_args()
 
-    sample, latent_z = checkpoint_sampler(args.checkpoint) if args.checkpoint else onnx_sampler(args.model)
+    if args.checkpoint:
+        sample, latent_z = checkpoint_sampler(args.checkpoint, args.surface_steps)
+    else:
+        sample, latent_z = onnx_sampler(args.model, args.surface_steps)
     rng = np.random.default_rng(args.seed)
 
     rows, shown = [], []
