@@ -74,7 +74,6 @@ fn sphere_zero_set_and_normal() {
     }
 }
 
-/// A flat square: P is linear (nonlinear coefficients below 1e-6) with grad P = n.
 /// The model's surface steps are damped Newton steps: on the unit sphere
 /// P = |x|^2 - 1 they pull points in from outside and out from inside, never
 /// further than max_step per step, and stay put on the surface.
@@ -109,6 +108,7 @@ fn toward_zero_pulls_points_onto_the_unit_sphere() {
     );
 }
 
+/// A flat square: P is linear (nonlinear coefficients below 1e-6) with grad P = n.
 #[test]
 fn plane_is_linear() {
     let s = 50.0f32;
