@@ -19,6 +19,8 @@ STAMP="$VENV/.requirements.sha256"
 export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 export PIP_NO_INPUT=1
+# The venv is the only copy needed; a wheel cache would double its disk use.
+export PIP_NO_CACHE_DIR=1
 export PYTHONDONTWRITEBYTECODE=1
 
 SECONDS=0
