@@ -49,6 +49,11 @@ def energy_distance(x: np.ndarray, y: np.ndarray, xx: float | None = None) -> fl
     return 2 * mean_distance(x, y) - xx - mean_distance(y, y)
 
 
+def radius_90(exits: np.ndarray) -> float:
+    """Spread of exits: the 90% quantile of their distance from the entry point (the frame's origin)."""
+    return float(np.quantile(np.linalg.norm(exits, axis=1), 0.9))
+
+
 def load_eval_set(data: Path):
     manifest = json.loads((data / "manifest.json").read_text())
     if not manifest["parameters"].get("evaluation"):
@@ -200,6 +205,8 @@ def main() -> None:
                 "model_distance": energy_distance(a, model, aa),
                 "noise_floor": energy_distance(a, b, aa),
                 "absorption_error": abs(absorption - config["absorption"]),
+                "tracer_r90": radius_90(a),
+                "model_r90": radius_90(model),
             }
         )
         bucket = bucket_of(config["albedo_eff"], config["g"])
