@@ -606,9 +606,7 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
             .zip(exit.par_chunks_exact(EXIT))
             .map(|(e, x)| {
                 let local = surface.apply(&e.poly, DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2])));
-                let point = e.point + sigma_n * (e.frame * local);
-                let gradient = e.frame * e.poly.gradient(local);
-                crate::descriptor::project(&prepared.bvh, point.as_vec3(), gradient.as_vec3(), reach)
+                crate::descriptor::project_local(&prepared.bvh, e.point, &e.frame, sigma_n, &e.poly, local, reach)
                     .map(|hit| hit.point.as_dvec3())
             })
             .collect();

@@ -13,4 +13,4 @@ pub mod project;
 pub use fit::{fit, Fit, FitOptions, PointCloud};
 pub use poly::{Cubic, FrameChange, N_COEFFS};
 pub use precompute::{frame_from_z, PrecomputeStats, VertexDescriptors};
-pub use project::project;
+pub use project::{project, project_local};

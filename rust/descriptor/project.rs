@@ -4,8 +4,9 @@
 //! and -grad P find the surface; the nearer hit is the exit vertex. A sample
 //! whose rays both miss is lost, which is why projection never adds energy.
 
-use glam::Vec3;
+use glam::{DMat3, DVec3, Vec3};
 
+use super::Cubic;
 use crate::geometry::{Bvh, Hit};
 
 /// The nearer of the hits along +/-`gradient` from `point` within `max_distance`,
@@ -21,6 +22,23 @@ pub fn project(bvh: &Bvh, point: Vec3, gradient: Vec3, max_distance: f32) -> Opt
         (Some(f), Some(b)) => Some(if f.t <= b.t { f } else { b }),
         (f, b) => f.or(b),
     }
+}
+
+/// [`project`] for a sample in the scaled incident frame: `local` is the
+/// world point `entry + sigma_n * frame * local`, and P's gradient there is
+/// taken to world space by the same frame.
+pub fn project_local(
+    bvh: &Bvh,
+    entry: DVec3,
+    frame: &DMat3,
+    sigma_n: f64,
+    poly: &Cubic,
+    local: DVec3,
+    max_distance: f32,
+) -> Option<Hit> {
+    let point = entry + sigma_n * (*frame * local);
+    let gradient = *frame * poly.gradient(local);
+    project(bvh, point.as_vec3(), gradient.as_vec3(), max_distance)
 }
 
 #[cfg(test)]
@@ -48,5 +66,20 @@ mod tests {
         assert!(project(&bvh, direction * 3.0, direction, 1.0).is_none());
         assert!(project(&bvh, direction * 0.9, Vec3::ZERO, 10.0).is_none());
         assert!(project(&bvh, Vec3::NAN, direction, 10.0).is_none());
+    }
+
+    #[test]
+    fn local_samples_are_placed_by_the_frame_and_sigma_n() {
+        let mesh = Shape::Sphere { radius: 1.0 }.mesh(64).unwrap();
+        let bvh = Bvh::new(&mesh);
+        // Entry at the north pole, local z (the refracted direction) pointing down.
+        let frame = DMat3::from_cols(DVec3::X, -DVec3::Y, -DVec3::Z);
+        let mut plane = [0.0; crate::descriptor::N_COEFFS];
+        plane[3] = 1.0; // P = z: the tangent plane, grad P = local z.
+        let local = DVec3::new(0.4, 0.2, 0.3);
+        let hit = project_local(&bvh, DVec3::Z, &frame, 0.5, &Cubic(plane), local, 10.0).unwrap();
+        // World point (0.2, -0.1, 0.85); the rays run along world z to the sphere.
+        let want = Vec3::new(0.2, -0.1, (1.0f32 - 0.05).sqrt());
+        assert!((hit.point - want).length() < 2e-3, "{}", hit.point);
     }
 }

@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
 use crate::dataset::FEATURES;
-use crate::descriptor::{frame_from_z, project, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
+use crate::descriptor::{frame_from_z, project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
@@ -310,16 +310,17 @@ impl Subsurface {
         (frame, descriptors.in_frame(&object.mesh, q.face, q.barycentric, frame))
     }
 
-    /// Projects `local`, a point in the scaled incident frame, onto the mesh
-    /// along the polynomial's gradient there: the exit point and its normal.
-    fn project_local(&self, q: &Query, (frame, poly): &(DMat3, Cubic), local: DVec3) -> Option<(Vec3, Vec3)> {
+    /// The exit point and its normal for `local`, a point in the scaled
+    /// incident frame, projected onto the mesh along grad P ([`project_local`]).
+    fn exit_on_mesh(&self, q: &Query, (frame, poly): &(DMat3, Cubic), local: DVec3) -> Option<(Vec3, Vec3)> {
         let (object, channel) = self.channel(q);
-        let point = q.point.as_dvec3() + channel.sigma_n * (*frame * local);
-        let gradient = *frame * poly.gradient(local);
-        let hit = project(
+        let hit = project_local(
             &object.bvh,
-            point.as_vec3(),
-            gradient.as_vec3(),
+            q.point.as_dvec3(),
+            frame,
+            channel.sigma_n,
+            poly,
+            local,
             object.projection_range,
         )?;
         Some((hit.point, object.mesh.face_normal(hit.face as usize)))
@@ -390,7 +391,7 @@ impl Subsurface {
                 if !local.is_finite() || !a.is_finite() {
                     return (Exit::Lost, true);
                 }
-                match self.project_local(q, local_frame, local) {
+                match self.exit_on_mesh(q, local_frame, local) {
                     Some((point, normal)) => (
                         Exit::Diffuse {
                             point,
@@ -443,7 +444,7 @@ impl Subsurface {
             .zip(walks)
             .map(|((q, local_frame), (local, _))| match local {
                 None => (Exit::Lost, false),
-                Some(local) => match self.project_local(q, local_frame, local) {
+                Some(local) => match self.exit_on_mesh(q, local_frame, local) {
                     Some((point, normal)) => (
                         Exit::Diffuse {
                             point,
