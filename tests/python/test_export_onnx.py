@@ -308,9 +308,10 @@ def test_surface_steps_override(trained, tmp_path):
     meta = json.loads((out / "model.json").read_text())
     assert meta["surface"]["steps"] == 5 and meta["surface"]["trained_steps"] == 2
     with np.load(out / "parity.npz") as f:
-        stepped = model_lib.project_to_surface(f["features"][:, :20], f["exit"], 5)
+        coefficients = f["features"][:, : model_lib.NUM_COEFFICIENTS]
+        stepped = model_lib.project_to_surface(coefficients, f["exit"], 5)
         np.testing.assert_allclose(f["surface_exit"], stepped, rtol=0, atol=1e-6)
-        two = model_lib.project_to_surface(f["features"][:, :20], f["exit"], 2)
+        two = model_lib.project_to_surface(coefficients, f["exit"], 2)
         assert np.abs(f["surface_exit"] - two).max() > 1e-4
     refused = tmp_path / "refused"
     with pytest.raises(export_lib.ExportError, match="outside 0..16"):
