@@ -12,13 +12,19 @@ mean absolute error against the config's 1024-path estimate.
 
     python bench/model_quality.py --model models --data data/eval-v1 [--out bench/results/model_quality.json]
     python bench/model_quality.py --checkpoint data/runs/v2/checkpoint.npz --data data/eval-v1 --configs 80
+    python bench/model_quality.py --data data/seen-v2 --training-data data/v2 --plot-worst worst.png
 
 `--plot PNG` draws tracer and model exits of the first configs of each material
-bucket, seen along the incident frame's z (the refracted direction).
+bucket, seen along the incident frame's z (the refracted direction);
+`--plot-worst PNG` the configs farthest from the tracer, along all three axes.
 `--checkpoint` samples a training checkpoint in JAX instead (the exported
 graphs compute the same to ~1e-6): for comparing runs before exporting one.
 `--surface-steps K` applies K surface steps instead of the model's (what
-`export.py --surface-steps K` would ship).
+`export.py --surface-steps K` would ship). `--training-data DATA` (the
+model's training set) adds buckets by whether a config's shape instance was
+in DATA's training split: on an evaluation set made with the training seed
+and shapes, most configs lie on shapes the model trained on, which tells what
+it has not learned apart from what it does not generalise.
 
 Prints a markdown table per material bucket and shape kind.
 """
@@ -33,6 +39,9 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 from common import ROOT, save_figure, write_json
+
+sys.path.insert(0, str(ROOT))
+from jax_train import data as data_lib  # noqa: E402
 
 SAMPLES = 4096
 MESH_FAMILY = 7  # configs.npy 'family' of user meshes (after the 7 procedural families)
@@ -65,10 +74,13 @@ def load_eval_set(data: Path):
         exits = np.load(d / "exits.npy", mmap_mode="r")
         index = np.load(d / "config_index.npy")
         configs = np.load(d / "configs.npy")
+        instances = data_lib.instance_descriptions(d)
         starts = np.searchsorted(index, configs[:, columns.index("config")])
         counts = np.diff(np.append(starts, len(index)))
         for row, start, count in zip(configs, starts, counts):
-            yield dict(zip(columns, row)), features[start], exits[start : start + count]
+            config = dict(zip(columns, row))
+            config["description"] = instances[int(config["instance"])]
+            yield config, features[start], exits[start : start + count]
 
 
 def surface_stepper(steps: int):
@@ -76,7 +88,6 @@ def surface_stepper(steps: int):
     (model.json ``surface``); built once per sampler, importing JAX only when there are steps."""
     if steps == 0:
         return lambda features, exits: np.asarray(exits, np.float64)
-    sys.path.insert(0, str(ROOT))
     from jax_train import model as model_lib
 
     def apply(features, exits):
@@ -110,8 +121,6 @@ def checkpoint_sampler(path: Path, steps: int | None):
     import jax
     import jax.numpy as jnp
 
-    sys.path.insert(0, str(ROOT))
-    from jax_train import data as data_lib
     from jax_train import export as export_lib
     from jax_train import model as model_lib
     from jax_train import train as train_lib
@@ -167,6 +176,41 @@ def plot_exits(path: Path, shown: list[dict]) -> None:
     save_figure(fig, path)
 
 
+WORST_SHOWN = 6
+
+
+def plot_worst(path: Path, worst: list[dict]) -> None:
+    """One row per config, worst first: tracer and model exits seen along each axis of the incident frame."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    views = ((0, 1), (0, 2), (1, 2))
+    fig, axes = plt.subplots(len(worst), len(views), figsize=(9.6, 3.2 * len(worst)), squeeze=False)
+    for axes_row, item in zip(axes, worst):
+        tracer, model, row = item["tracer"], item["model"], item["row"]
+        both = np.concatenate([tracer, model])
+        lo, hi = np.percentile(both, 0.5, axis=0), np.percentile(both, 99.5, axis=0)
+        for ax, (u, v) in zip(axes_row, views):
+            ax.scatter(tracer[:, u], tracer[:, v], s=1, alpha=0.25, color="tab:blue", label="tracer", rasterized=True)
+            ax.scatter(model[:, u], model[:, v], s=1, alpha=0.25, color="tab:orange", label="model", rasterized=True)
+            ax.set_xlim(lo[u], hi[u])
+            ax.set_ylim(lo[v], hi[v])
+            ax.set_aspect("equal")
+            ax.set_xlabel("xyz"[u], fontsize=8)
+            ax.set_ylabel("xyz"[v], fontsize=8)
+            ax.tick_params(labelsize=7)
+        axes_row[0].set_title(f"config {row['config']}{' (mesh)' if row['mesh'] else ''}: a'={row['albedo_eff']:.2f} "
+                              f"g={row['g']:.2f}, {row['model_distance'] / row['noise_floor']:.0f}x floor",
+                              fontsize=8, loc="left")
+    axes[0, 0].legend(loc="upper right", fontsize=7, markerscale=6)
+    fig.suptitle("configs with the largest energy distance (scaled incident frame, sigma_n; z: refracted direction)",
+                 fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
+    save_figure(fig, path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, default=Path("models"))
@@ -178,6 +222,11 @@ def main() -> None:
                         help="surface steps to apply (default: the model's, or the checkpoint's training count)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=None, help="PNG of tracer vs model exits per bucket")
+    parser.add_argument("--plot-worst", type=Path, default=None,
+                        help=f"PNG of tracer vs model exits of the {WORST_SHOWN} configs farthest from the tracer")
+    parser.add_argument("--training-data", type=Path, default=None,
+                        help="the model's training set: adds buckets of configs on shape instances it trained on "
+                             "and on the others (for an evaluation set made with the training seed)")
     args = parser.parse_args()
 
     if args.checkpoint:
@@ -185,8 +234,9 @@ def main() -> None:
     else:
         sample, latent_z = onnx_sampler(args.model, args.surface_steps)
     rng = np.random.default_rng(args.seed)
+    trained_on = data_lib.training_instances(args.training_data) if args.training_data else None
 
-    rows, shown = [], []
+    rows, shown, worst = [], [], []
     for n, (config, features, exits) in enumerate(load_eval_set(args.data)):
         if args.configs is not None and n >= args.configs:
             break
@@ -209,9 +259,14 @@ def main() -> None:
                 "model_r90": radius_90(model),
             }
         )
+        if trained_on is not None:
+            rows[-1]["trained_on_shape"] = config["description"] in trained_on
         bucket = bucket_of(config["albedo_eff"], config["g"])
         if args.plot and sum(item["bucket"] == bucket for item in shown) < PLOT_PER_BUCKET:
             shown.append({"tracer": a, "model": model, "row": rows[-1], "bucket": bucket})
+        if args.plot_worst:
+            worst.append({"tracer": a, "model": model, "row": rows[-1]})
+            worst = sorted(worst, key=lambda item: -item["row"]["model_distance"])[:WORST_SHOWN]
         print(f"\r{len(rows)} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
 
@@ -224,8 +279,14 @@ def main() -> None:
         return {"bucket": name, "configs": len(selected), "energy_distance": model, "noise_floor": floor,
                 "ratio": model / floor, "absorption_mae": mae}
 
-    buckets = [summary("all", rows), summary("evaluation meshes", [r for r in rows if r["mesh"]]),
-               summary("procedural (unseen instances)", [r for r in rows if not r["mesh"]])]
+    buckets = [summary("all", rows), summary("meshes", [r for r in rows if r["mesh"]]),
+               summary("procedural", [r for r in rows if not r["mesh"]])]
+    if trained_on is not None:
+        for seen, kind in ((True, "trained on"), (False, "not trained on")):
+            buckets.append(summary(f"shapes {kind}", [r for r in rows if r["trained_on_shape"] == seen]))
+            for mesh, shapes in ((True, "meshes"), (False, "procedural")):
+                buckets.append(summary(f"{shapes} {kind}",
+                                       [r for r in rows if r["trained_on_shape"] == seen and r["mesh"] == mesh]))
     for albedo in ("low", "high"):
         for g in ("low", "high"):
             name = f"{albedo} albedo, {g} g"
@@ -238,6 +299,8 @@ def main() -> None:
               f"{b['ratio']:.2f} | {b['absorption_mae']:.4f} |")
     if args.plot:
         plot_exits(args.plot, sorted(shown, key=lambda item: item["bucket"]))
+    if args.plot_worst:
+        plot_worst(args.plot_worst, worst)
     if args.out:
         write_json(args.out, {"buckets": buckets, "configs": rows})
 

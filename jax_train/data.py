@@ -292,6 +292,49 @@ def load_dataset(root: str | Path) -> Dataset:
     return Dataset(root, manifest, sha, standardization_from_manifest(manifest), train, validation)
 
 
+def instance_descriptions(shard_dir: Path) -> dict[int, str]:
+    """A shard's shape instances (``instances.tsv``): index -> "source<TAB>world_from_object".
+
+    The description identifies an instance across data sets: gen-data draws
+    instance i from (seed, i) alone, so two sets of the same seed and shapes
+    share their instances whatever their other parameters.
+    """
+    path = Path(shard_dir) / "instances.tsv"
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as e:
+        raise DataError(f"{path}: cannot read the shape instances ({e})") from e
+    instances = {}
+    for number, line in enumerate(lines, 1):
+        index, tab, description = line.partition("\t")
+        if not tab or not index.isdigit():
+            raise DataError(f"{path}:{number}: expected '<instance>\\t<source>\\t<transform>'")
+        instances[int(index)] = description
+    return instances
+
+
+def training_instances(root: str | Path) -> set[str]:
+    """Descriptions of the shape instances in a data set's training split.
+
+    Tells which configs of another set (e.g. an evaluation set made with the
+    training seed) lie on shapes that a model trained on ``root`` has seen.
+    """
+    root = Path(root)
+    manifest, _ = read_manifest(root)
+    columns = manifest["layout"]["configs"]
+    seen = set()
+    for entry in manifest["shards"]:
+        shard_dir = root / entry["name"]
+        configs = _open(shard_dir, "configs.npy", np.float64, (None, len(columns)))
+        train = configs[configs[:, columns.index("split")] == SPLIT_TRAIN, columns.index("instance")]
+        described = instance_descriptions(shard_dir)
+        for instance in np.unique(train).astype(int):
+            if instance not in described:
+                raise DataError(f"{shard_dir / 'instances.tsv'}: no line for instance {instance} of configs.npy")
+            seen.add(described[instance])
+    return seen
+
+
 class BatchOrder(NamedTuple):
     """Deterministic batch order over a split: a function of (seed, step) only."""
 

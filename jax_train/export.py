@@ -91,8 +91,6 @@ VERIFY_SEED = 1
 PARITY_NPZ_SEED = 2
 PARITY_NPZ_SAMPLES = 256
 OPSET = 23
-#: Most surface steps a model may prescribe (``rust/inference/model.rs`` refuses more).
-MAX_SURFACE_STEPS = 16
 
 #: The networks of each graph, in evaluation order.
 GRAPH_NETS = {"features": ("feature_net", "absorption_net"), "decoder": ("decoder",)}
@@ -597,8 +595,10 @@ def export(checkpoint: str | Path, out: str | Path, surface_steps: int | None = 
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
     surface_steps = config.surface_steps if surface_steps is None else surface_steps
-    if not 0 <= surface_steps <= MAX_SURFACE_STEPS:
-        raise ExportError(f"--surface-steps {surface_steps}: outside 0..{MAX_SURFACE_STEPS} (the renderer's limit)")
+    if not 0 <= surface_steps <= model_lib.MAX_SURFACE_STEPS:
+        raise ExportError(
+            f"--surface-steps {surface_steps}: outside 0..{model_lib.MAX_SURFACE_STEPS} (the renderer's limit)"
+        )
     arrays = graph_params(ckpt.params, stats)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -266,6 +266,8 @@ SURFACE_DAMPING = 0.1
 #: Longest Newton step, in sigma_n: a far-off exit moves toward the surface
 #: without jumping across the shape.
 SURFACE_MAX_STEP = 1.0
+#: Most surface steps a model may take (``rust/inference/model.rs`` refuses more).
+MAX_SURFACE_STEPS = 16
 
 
 def cubic(coefficients: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -936,8 +936,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
             p.error(f"--{name.replace('_', '-')} must be positive")
     if a.exit_samples < 2:
         p.error("--exit-samples must be at least 2 (the energy score's spread term needs pairs)")
-    if a.surface_steps < 0:
-        p.error("--surface-steps must be at least 0")
+    if not 0 <= a.surface_steps <= model_lib.MAX_SURFACE_STEPS:
+        p.error(f"--surface-steps must be 0..{model_lib.MAX_SURFACE_STEPS} (the renderer's limit)")
     return TrainOptions(
         data=a.data,
         out=a.out,

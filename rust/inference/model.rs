@@ -20,7 +20,8 @@ pub const METADATA_VERSION: u32 = 1;
 pub const LATENT: usize = 64;
 pub const Z: usize = 4;
 pub const EXIT: usize = 3;
-/// More surface steps than this is a corrupt model.json, not a design.
+/// More surface steps than this is a corrupt model.json, not a design
+/// (`jax_train/model.py` `MAX_SURFACE_STEPS`: training and export refuse more).
 const MAX_SURFACE_STEPS: u32 = 16;
 
 #[derive(Debug, Deserialize)]

@@ -235,3 +235,36 @@ def test_an_evaluation_set_loads_but_does_not_train(tmp_path):
         train_lib.train(
             train_lib.TrainOptions(data=root, out=tmp_path / "run", steps=1, progress=False)
         )
+
+
+def eval_set(sss_bin, out: Path, seed: int) -> Path:
+    """A tiny evaluation set: 10 instances of 4 configs."""
+    subprocess.run(
+        [str(sss_bin), "gen-data", "--evaluation", "--configs", "40", "--seed", str(seed),
+         "--configs-per-instance", "4", "--shard-configs", "40", "--exits", "4", "--absorption-paths", "16",
+         "--threads", "2", "--out", str(out)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    return out
+
+
+def test_training_instances_are_recognised_in_a_set_of_the_same_seed(gen_data, sss_bin, tmp_path):
+    trained_on = data_lib.training_instances(gen_data)
+    # 16 instances, every 10th (index 9) held out for validation.
+    assert len(trained_on) == 15
+    same_seed = data_lib.instance_descriptions(eval_set(sss_bin, tmp_path / "same", 3) / "shard-00000")
+    assert sorted(same_seed) == list(range(10))
+    assert [same_seed[i] in trained_on for i in range(10)] == [True] * 9 + [False]
+    other_seed = data_lib.instance_descriptions(eval_set(sss_bin, tmp_path / "other", 4) / "shard-00000")
+    assert not any(d in trained_on for d in other_seed.values())
+
+
+def test_missing_or_malformed_instances_name_the_file(gen_data, tmp_path):
+    root = tmp_path / "copy"
+    shutil.copytree(gen_data, root)
+    (root / "shard-00001" / "instances.tsv").write_text("7\tsphere:r=1\t[1]\nnot a line\n")
+    with pytest.raises(data_lib.DataError, match=r"shard-00001/instances.tsv:2"):
+        data_lib.training_instances(root)
+    (root / "shard-00001" / "instances.tsv").unlink()
+    with pytest.raises(data_lib.DataError, match=r"shard-00001/instances.tsv: cannot read"):
+        data_lib.training_instances(root)

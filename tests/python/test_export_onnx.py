@@ -315,7 +315,7 @@ def test_surface_steps_override(trained, tmp_path):
         assert np.abs(f["surface_exit"] - two).max() > 1e-4
     refused = tmp_path / "refused"
     with pytest.raises(export_lib.ExportError, match="outside 0..16"):
-        export_lib.export(trained["checkpoint"], refused, export_lib.MAX_SURFACE_STEPS + 1)
+        export_lib.export(trained["checkpoint"], refused, model_lib.MAX_SURFACE_STEPS + 1)
     assert not (refused / "model.json").exists()
 
 

@@ -216,7 +216,11 @@ def test_loss_options_from_the_command_line(small, tmp_path):
     energy = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--objective", "energy",
                                    "--exit-samples", "4"])  # fmt: skip
     assert energy.objective == train_lib.Objective("energy", 4)
-    for bad in (["--exit-samples", "1"], ["--objective", "flow"]):
+    limit = model_lib.MAX_SURFACE_STEPS
+    stepped = ["--data", "d", "--out", "o", "--steps", "1", "--surface-steps", str(limit)]
+    assert train_lib.parse_args(stepped).model.surface_steps == limit
+    for bad in (["--exit-samples", "1"], ["--objective", "flow"], ["--surface-steps", "-1"],
+                ["--surface-steps", str(limit + 1)]):  # fmt: skip
         with pytest.raises(SystemExit):
             train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", *bad])
     with pytest.raises(ValueError, match=r"objective\.kind: checkpoint 'vae', now 'energy'"):
