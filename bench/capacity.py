@@ -25,14 +25,12 @@ from pathlib import Path
 
 import numpy as np
 from common import ROOT, write_json
-from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance
+from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance, params_sampler
 
 sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 
 from jax_train import data as data_lib  # noqa: E402
-from jax_train import export as export_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
 from jax_train import train as train_lib  # noqa: E402
 
@@ -54,19 +52,14 @@ def load_configs(data: Path, limit: int):
 
 def evaluate(params, stats, configs, latent_z: int, seed: int) -> dict:
     """Energy distance of the model's samples to each config's held-out exits, and the noise floor."""
-    arrays = export_lib.graph_params(params, stats)
-    features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
-    decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
-    on_surface = jax.jit(lambda c, x: model_lib.project_to_surface(c, x, EVAL_SURFACE_STEPS))
+    sample = params_sampler(params, stats, EVAL_SURFACE_STEPS)
     rng = np.random.default_rng(seed)
     rows = []
     for config, features, trained, held_out in configs:
-        z = rng.standard_normal((SAMPLES, latent_z)).astype(np.float32)
-        latent, _ = features_graph(features[None])
-        exits = on_surface(features[None, : model_lib.NUM_COEFFICIENTS], decoder(jnp.repeat(latent, SAMPLES, 0), z))
+        exits, _ = sample(features, rng.standard_normal((SAMPLES, latent_z)).astype(np.float32))
         yy = mean_distance(held_out, held_out)
         rows.append({"config": int(config["config"]),
-                     "model_distance": energy_distance(held_out, np.asarray(exits, np.float64), yy),
+                     "model_distance": energy_distance(held_out, exits, yy),
                      "noise_floor": energy_distance(held_out, np.asarray(trained, np.float64), yy)})
     ratios = [r["model_distance"] / r["noise_floor"] for r in rows]
     return {"ratio": float(np.mean([r["model_distance"] for r in rows]) / np.mean([r["noise_floor"] for r in rows])),
@@ -96,7 +89,8 @@ def main() -> None:
     absorption = np.repeat(np.array([c["absorption"] for c, _, _, _ in configs], np.float32), SAMPLES)
 
     model = model_lib.ModelConfig.from_json(run["model"])
-    optimizer = train_lib.make_optimizer(train_lib.Schedule(lr=args.lr, decay_steps=2**30))
+    # Constant learning rate: the first decay would come after the last step.
+    optimizer = train_lib.make_optimizer(train_lib.Schedule(lr=args.lr, decay_steps=args.steps + 1))
     step = jax.jit(train_lib.make_train_step(
         optimizer, stats, train_lib.LossWeights(**run["weights"]), train_lib.Objective(**run["objective"]),
         model.surface_steps))  # fmt: skip

@@ -118,17 +118,24 @@ def onnx_sampler(model: Path, steps: int | None):
 def checkpoint_sampler(path: Path, steps: int | None):
     """The same from a training checkpoint: export's render-time functions, in JAX
     (None: the training run's surface steps)."""
-    import jax
-    import jax.numpy as jnp
-
-    from jax_train import export as export_lib
     from jax_train import model as model_lib
     from jax_train import train as train_lib
 
     ckpt = train_lib.load_checkpoint(path)
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
-    on_surface = surface_stepper(config.surface_steps if steps is None else steps)
-    arrays = export_lib.graph_params(ckpt.params, data_lib.Standardization.from_json(ckpt.meta["standardization"]))
+    stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
+    return params_sampler(ckpt.params, stats, config.surface_steps if steps is None else steps), config.latent_dim
+
+
+def params_sampler(params, stats: data_lib.Standardization, steps: int):
+    """The sampler of parameters in memory (a run being trained), with ``steps`` surface steps."""
+    import jax
+    import jax.numpy as jnp
+
+    from jax_train import export as export_lib
+
+    on_surface = surface_stepper(steps)
+    arrays = export_lib.graph_params(params, stats)
     features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
     decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
 
@@ -137,7 +144,7 @@ def checkpoint_sampler(path: Path, steps: int | None):
         exits = decoder(jnp.repeat(latent, len(z), 0), z)
         return on_surface(features, exits), float(absorption[0, 0])
 
-    return sample, config.latent_dim
+    return sample
 
 
 def bucket_of(albedo_eff: float, g: float) -> str:
