@@ -7,15 +7,25 @@ config of an evaluation set (same loss, surface steps and standardisation as
 the checkpoint's run), then draws 4096 samples per config, as the renderer
 does with 8 surface steps, and compares them with the *other* 4096 exits
 (exits 4096..8191), next to the noise floor between the two halves. A
-ratio that stays high here is the decoder family's limit; one that falls
-fast says the shipped model's error is in learning the map from shapes to
-distributions across the whole training set.
+ratio that stays high here is the limit of the networks' capacity (or of
+the optimisation); one that falls fast says the shipped model's error is in
+learning the map from shapes to distributions across the whole training set.
+With `--per-config` each config gets its own copy of the checkpoint, so the
+ratio is what the decoder family can represent one distribution at a time.
 
     python bench/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 \\
         --steps 36000 --out bench/results/capacity.json
+    python bench/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
+        --per-config --steps 2000 --decay-steps 500 --eval-every 500 --out bench/results/capacity_per_config.json
+    python bench/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
+        --steps 96000 --decay-steps 24000 --eval-every 24000 --out bench/results/capacity_joint48.json
+
+The last two give each config the same 1M training samples (2000 x 512),
+alone and sharing one network.
 
 Prints the ratio (mean distance over mean floor) and the per-config median
-before fine-tuning and every `--eval-every` steps.
+before fine-tuning and every `--eval-every` steps (of each config's copy
+with `--per-config`), then over all configs at each of those steps.
 """
 from __future__ import annotations
 
@@ -50,7 +60,14 @@ def load_configs(data: Path, limit: int):
     return configs
 
 
-def evaluate(params, stats, configs, latent_z: int, seed: int) -> dict:
+def summarise(rows: list[dict]) -> dict:
+    """Ratio (mean distance over mean floor) and per-config median of evaluation rows."""
+    ratios = [r["model_distance"] / r["noise_floor"] for r in rows]
+    return {"ratio": float(np.mean([r["model_distance"] for r in rows]) / np.mean([r["noise_floor"] for r in rows])),
+            "median": float(np.median(ratios)), "configs": rows}
+
+
+def evaluate(params, stats, configs, latent_z: int, seed: int) -> list[dict]:
     """Energy distance of the model's samples to each config's held-out exits, and the noise floor."""
     sample = params_sampler(params, stats, EVAL_SURFACE_STEPS)
     rng = np.random.default_rng(seed)
@@ -61,9 +78,45 @@ def evaluate(params, stats, configs, latent_z: int, seed: int) -> dict:
         rows.append({"config": int(config["config"]),
                      "model_distance": energy_distance(held_out, exits, yy),
                      "noise_floor": energy_distance(held_out, np.asarray(trained, np.float64), yy)})
-    ratios = [r["model_distance"] / r["noise_floor"] for r in rows]
-    return {"ratio": float(np.mean([r["model_distance"] for r in rows]) / np.mean([r["noise_floor"] for r in rows])),
-            "median": float(np.median(ratios)), "configs": rows}
+    return rows
+
+
+def training_rows(configs) -> data_lib.Batch:
+    """Every config's training exits, each with its config's raw features and absorption."""
+    return data_lib.Batch(
+        np.concatenate([np.repeat(f[None], SAMPLES, 0) for _, f, _, _ in configs]),
+        np.concatenate([e for _, _, e, _ in configs]),
+        np.repeat(np.array([c["absorption"] for c, _, _, _ in configs], np.float32), SAMPLES))
+
+
+def fine_tune(step, optimizer, params, rows: data_lib.Batch, steps: int, batch: int, seed: int, eval_every: int,
+              evaluate_at, desc: str) -> list[dict]:
+    """`steps` Adam steps from a fresh optimiser state, each on `batch` rows drawn uniformly with replacement.
+
+    Returns ``evaluate_at(params)`` before the first step, every `eval_every` steps and after the last,
+    each with its step."""
+    from tqdm import tqdm
+
+    opt_state = optimizer.init(params)
+    key, rng = jax.random.PRNGKey(seed), np.random.default_rng(seed)
+    history = [{"step": 0, "configs": evaluate_at(params)}]
+    bar = tqdm(range(1, steps + 1), desc=desc, unit="step", leave=False)
+
+    def report() -> None:
+        result = summarise(history[-1]["configs"])
+        bar.write(f"{desc}, step {history[-1]['step']}: ratio {result['ratio']:.2f}, median {result['median']:.2f}")
+
+    report()
+    for s in bar:
+        drawn = rng.integers(0, len(rows.exits), batch)
+        key, step_key = jax.random.split(key)
+        params, opt_state, metrics = step(params, opt_state, data_lib.Batch(*(x[drawn] for x in rows)), step_key)
+        if s % 500 == 0:
+            bar.set_postfix(energy_score=f"{float(metrics.energy_score):.4f}")
+        if s % eval_every == 0 or s == steps:
+            history.append({"step": s, "configs": evaluate_at(params)})
+            report()
+    return history
 
 
 def main() -> None:
@@ -71,48 +124,45 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, required=True)
     parser.add_argument("--data", type=Path, required=True, help="an evaluation set (8192 tracer exits per config)")
     parser.add_argument("--configs", type=int, default=240, help="use the first N configs")
-    parser.add_argument("--steps", type=int, default=36000)
+    parser.add_argument("--per-config", action="store_true",
+                        help="fine-tune a separate copy of the checkpoint on each config alone")
+    parser.add_argument("--steps", type=int, default=36000, help="fine-tuning steps (per config with --per-config)")
     parser.add_argument("--eval-every", type=int, default=12000)
-    parser.add_argument("--lr", type=float, default=2.5e-4, help="constant learning rate of Adam")
+    parser.add_argument("--lr", type=float, default=2.5e-4, help="learning rate of Adam")
+    parser.add_argument("--decay-steps", type=int, default=None,
+                        help="multiply the learning rate by 0.8 every N steps (default: constant)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-
-    from tqdm import tqdm
 
     ckpt = train_lib.load_checkpoint(args.checkpoint)
     run = ckpt.meta["run"]
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
     configs = load_configs(args.data, args.configs)
-    features = np.concatenate([np.repeat(f[None], SAMPLES, 0) for _, f, _, _ in configs])
-    exits = np.concatenate([e for _, _, e, _ in configs])
-    absorption = np.repeat(np.array([c["absorption"] for c, _, _, _ in configs], np.float32), SAMPLES)
-
     model = model_lib.ModelConfig.from_json(run["model"])
-    # Constant learning rate: the first decay would come after the last step.
-    optimizer = train_lib.make_optimizer(train_lib.Schedule(lr=args.lr, decay_steps=args.steps + 1))
+    # Constant learning rate unless asked: then the first decay comes after the last step.
+    decay_steps = args.decay_steps or args.steps + 1
+    optimizer = train_lib.make_optimizer(train_lib.Schedule(lr=args.lr, decay_steps=decay_steps))
     step = jax.jit(train_lib.make_train_step(
         optimizer, stats, train_lib.LossWeights(**run["weights"]), train_lib.Objective(**run["objective"]),
         model.surface_steps))  # fmt: skip
-    params, opt_state = ckpt.params, optimizer.init(ckpt.params)
-    key, rng = jax.random.PRNGKey(args.seed), np.random.default_rng(args.seed)
-    batch = run["batch"]
 
-    history = [{"step": 0, **evaluate(params, stats, configs, model.latent_dim, args.seed)}]
-    print(f"{len(configs)} configs; step 0: ratio {history[-1]['ratio']:.2f}, median {history[-1]['median']:.2f}")
-    bar = tqdm(range(1, args.steps + 1), desc="fine-tuning", unit="step")
-    for s in bar:
-        rows = rng.integers(0, len(features), batch)
-        key, step_key = jax.random.split(key)
-        params, opt_state, metrics = step(
-            params, opt_state, data_lib.Batch(features[rows], exits[rows], absorption[rows]), step_key)  # fmt: skip
-        if s % 500 == 0:
-            bar.set_postfix(energy_score=f"{float(metrics.energy_score):.4f}")
-        if s % args.eval_every == 0 or s == args.steps:
-            history.append({"step": s, **evaluate(params, stats, configs, model.latent_dim, args.seed)})
-            bar.write(f"step {s}: ratio {history[-1]['ratio']:.2f}, median {history[-1]['median']:.2f}")
+    def tune(selected, desc):
+        return fine_tune(step, optimizer, ckpt.params, training_rows(selected), args.steps, run["batch"], args.seed,
+                         args.eval_every, lambda p: evaluate(p, stats, selected, model.latent_dim, args.seed), desc)
+
+    if args.per_config:
+        runs = [tune([c], f"config {int(c[0]['config'])} ({n + 1}/{len(configs)})") for n, c in enumerate(configs)]
+        history = [{"step": at[0]["step"], "configs": [row for r in at for row in r["configs"]]} for at in zip(*runs)]
+    else:
+        history = tune(configs, "fine-tuning")
+    history = [{"step": h["step"], **summarise(h["configs"])} for h in history]
+    print(f"{len(configs)} configs{', each fine-tuned alone' if args.per_config else ''}:")
+    for h in history:
+        print(f"  step {h['step']}: ratio {h['ratio']:.2f}, median {h['median']:.2f}")
     if args.out:
-        write_json(args.out, {"checkpoint": str(args.checkpoint), "data": str(args.data), "lr": args.lr,
+        write_json(args.out, {"checkpoint": str(args.checkpoint), "data": str(args.data),
+                              "per_config": args.per_config, "lr": args.lr, "decay_steps": args.decay_steps,
                               "history": history})
 
 
