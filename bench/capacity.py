@@ -21,7 +21,8 @@ ratio is what the decoder family can represent one distribution at a time.
         --steps 96000 --decay-steps 24000 --eval-every 24000 --out bench/results/capacity_joint48.json
 
 The last two give each config the same 1M training samples (2000 x 512),
-alone and sharing one network.
+alone and sharing one network. `--widen 128` first widens the hidden layers
+(`model.widen`: the same function, more units to learn with).
 
 Prints the ratio (mean distance over mean floor) and the per-config median
 before fine-tuning and every `--eval-every` steps (of each config's copy
@@ -131,6 +132,9 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=2.5e-4, help="learning rate of Adam")
     parser.add_argument("--decay-steps", type=int, default=None,
                         help="multiply the learning rate by 0.8 every N steps (default: constant)")
+    parser.add_argument("--widen", type=int, default=None,
+                        help="first widen the feature net's and decoder's hidden layers to N units "
+                             "(same function, model.widen)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
@@ -140,6 +144,9 @@ def main() -> None:
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
     configs = load_configs(args.data, args.configs)
     model = model_lib.ModelConfig.from_json(run["model"])
+    params = ckpt.params
+    if args.widen:
+        params, model = model_lib.widen(params, model, args.widen, seed=args.seed)
     # Constant learning rate unless asked: then the first decay comes after the last step.
     decay_steps = args.decay_steps or args.steps + 1
     optimizer = train_lib.make_optimizer(train_lib.Schedule(lr=args.lr, decay_steps=decay_steps))
@@ -148,7 +155,7 @@ def main() -> None:
         model.surface_steps))  # fmt: skip
 
     def tune(selected, desc):
-        return fine_tune(step, optimizer, ckpt.params, training_rows(selected), args.steps, run["batch"], args.seed,
+        return fine_tune(step, optimizer, params, training_rows(selected), args.steps, run["batch"], args.seed,
                          args.eval_every, lambda p: evaluate(p, stats, selected, model.latent_dim, args.seed), desc)
 
     if args.per_config:
@@ -162,7 +169,8 @@ def main() -> None:
         print(f"  step {h['step']}: ratio {h['ratio']:.2f}, median {h['median']:.2f}")
     if args.out:
         write_json(args.out, {"checkpoint": str(args.checkpoint), "data": str(args.data),
-                              "per_config": args.per_config, "lr": args.lr, "decay_steps": args.decay_steps,
+                              "per_config": args.per_config, "widen": args.widen, "lr": args.lr,
+                              "decay_steps": args.decay_steps,
                               "history": history})
 
 

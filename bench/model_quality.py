@@ -224,6 +224,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, default=None, help="a training checkpoint instead of --model")
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--configs", type=int, default=None, help="evaluate only the first N configs")
+    parser.add_argument("--every", type=int, default=1, help="evaluate only every K-th config (0, K, 2K, ...)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--surface-steps", type=int, default=None,
                         help="surface steps to apply (default: the model's, or the checkpoint's training count)")
@@ -235,6 +236,8 @@ def main() -> None:
                         help="the model's training set: adds buckets of configs on shape instances it trained on "
                              "and on the others (for an evaluation set made with the training seed)")
     args = parser.parse_args()
+    if args.every < 1:
+        parser.error("--every must be at least 1")
 
     if args.checkpoint:
         sample, latent_z = checkpoint_sampler(args.checkpoint, args.surface_steps)
@@ -247,6 +250,8 @@ def main() -> None:
     for n, (config, features, exits) in enumerate(load_eval_set(args.data)):
         if args.configs is not None and n >= args.configs:
             break
+        if n % args.every:
+            continue
         if len(exits) < 2 * SAMPLES:
             continue  # too few tracer exits for a noise floor (very low albedo)
         z = rng.standard_normal((SAMPLES, latent_z)).astype(np.float32)

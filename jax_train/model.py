@@ -176,6 +176,46 @@ def init_params(seed: int, config: ModelConfig = ModelConfig()) -> Params:
     return params
 
 
+def widen(
+    params: Params, config: ModelConfig, width: int, seed: int = 0
+) -> tuple[Params, ModelConfig]:
+    """The same model with the feature net's and decoder's hidden layers ``width`` units wide.
+
+    A probe of capacity starting from trained parameters: each new unit gets
+    Glorot-uniform incoming weights, a zero bias and zero outgoing weights,
+    so the networks compute exactly what they did before, while the outgoing
+    weights (and, after one step, the incoming ones) receive gradients. The
+    feature net's last layer, the latent features, keeps its width.
+
+    Raises:
+      ValueError: ``width`` is narrower than a layer it would widen.
+    """
+    rng = np.random.default_rng(seed)
+    nets = {"feature_net": config.feature_widths[:-1], "decoder": config.decoder_widths}
+    if any(width < w for widths in nets.values() for w in widths):
+        raise ValueError(f"cannot widen to {width}: the model has hidden layers of {nets}")
+    params = dict(params)
+    for name, hidden in nets.items():
+        layers = [Dense(np.asarray(layer.weight), np.asarray(layer.bias)) for layer in params[name]]
+        for i in range(len(hidden)):
+            weight, bias = layers[i]
+            extra = width - weight.shape[1]
+            limit = np.sqrt(6.0 / (weight.shape[0] + width))
+            new_in = rng.uniform(-limit, limit, (weight.shape[0], extra)).astype(np.float32)
+            new_bias = np.zeros(extra, np.float32)
+            layers[i] = Dense(np.concatenate([weight, new_in], 1), np.concatenate([bias, new_bias]))
+            # The next layer's new input rows: the new units' outgoing weights.
+            nxt = layers[i + 1]
+            new_out = np.zeros((extra, nxt.weight.shape[1]), np.float32)
+            layers[i + 1] = Dense(np.concatenate([nxt.weight, new_out]), nxt.bias)
+        params[name] = tuple(Dense(jnp.asarray(w), jnp.asarray(b)) for w, b in layers)
+    widened = config._replace(
+        feature_widths=(width,) * len(nets["feature_net"]) + config.feature_widths[-1:],
+        decoder_widths=(width,) * len(nets["decoder"]),
+    )
+    return params, widened
+
+
 def mlp(layers: tuple[Dense, ...], activations: tuple[str, ...], x: jax.Array) -> jax.Array:
     """Applies dense layers, each followed by its activation.
 

@@ -77,6 +77,30 @@ def test_configurable_widths_and_depths():
     assert model_lib.ModelConfig.from_json(config.to_json()) == config
 
 
+def test_widen_keeps_the_functions_and_lets_the_new_units_learn(params):
+    wide, config = model_lib.widen(params, model_lib.ModelConfig(), 96, seed=3)
+    assert config.feature_widths == (96, 96, 64) and config.decoder_widths == (96, 96, 96)
+    # Shapes agree with the widened config (from_named_arrays checks every one).
+    model_lib.from_named_arrays(model_lib.named_arrays(wide), config)
+    assert wide["absorption_net"] is params["absorption_net"] and wide["encoder"] is params["encoder"]
+    x = jax.random.normal(jax.random.key(4), (9, 23))
+    z = jax.random.normal(jax.random.key(5), (9, 4))
+    latent, wide_latent = model_lib.feature_net(params, x), model_lib.feature_net(wide, x)
+    np.testing.assert_allclose(wide_latent, latent, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(model_lib.decoder(wide, wide_latent, z), model_lib.decoder(params, latent, z),
+                               rtol=0, atol=1e-5)
+
+    def total(p):
+        return jnp.sum(model_lib.decoder(p, model_lib.feature_net(p, x), z))
+
+    grads = jax.grad(total)(wide)
+    # The new units' outgoing weights (rows 64..95 of the next layer) get gradients.
+    assert float(jnp.abs(grads["decoder"][3].weight[64:]).max()) > 0
+    assert float(jnp.abs(grads["feature_net"][2].weight[64:]).max()) > 0
+    with pytest.raises(ValueError, match="cannot widen to 32"):
+        model_lib.widen(params, model_lib.ModelConfig(), 32)
+
+
 def test_glorot_uniform_init_is_deterministic(params):
     again = model_lib.named_arrays(model_lib.init_params(0))
     for name, value in model_lib.named_arrays(params).items():
