@@ -138,6 +138,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
+    if args.decay_steps is not None and args.decay_steps < 1:
+        parser.error("--decay-steps must be at least 1")
 
     ckpt = train_lib.load_checkpoint(args.checkpoint)
     run = ckpt.meta["run"]
@@ -147,7 +149,7 @@ def main() -> None:
     params = ckpt.params
     if args.widen:
         params, model = model_lib.widen(params, model, args.widen, seed=args.seed)
-    # Constant learning rate unless asked: then the first decay comes after the last step.
+    # Without --decay-steps the learning rate is constant: the first decay comes after the last step.
     decay_steps = args.decay_steps or args.steps + 1
     optimizer = train_lib.make_optimizer(train_lib.Schedule(lr=args.lr, decay_steps=decay_steps))
     step = jax.jit(train_lib.make_train_step(
