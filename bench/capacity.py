@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from common import ROOT, write_json
@@ -49,15 +50,29 @@ from jax_train import train as train_lib  # noqa: E402
 EVAL_SURFACE_STEPS = 8
 
 
-def load_configs(data: Path, limit: int):
-    """Configs with 2 x SAMPLES tracer exits: (config, raw features [23], training exits, held-out exits)."""
+class Config(NamedTuple):
+    """One evaluation config, split into the exits fine-tuned on and those compared with."""
+
+    config: dict  # its row of configs.npy
+    features: np.ndarray  # raw features [23], float32
+    trained: np.ndarray  # exits 0..SAMPLES-1, float32
+    held_out: np.ndarray  # exits SAMPLES..2 SAMPLES-1, float64
+    held_out_spread: float  # E|Y - Y'| of the held-out exits, shared by every distance to them
+    noise_floor: float  # energy distance between the trained and held-out exits
+
+
+def load_configs(data: Path, limit: int) -> list[Config]:
+    """The first `limit` configs that have 2 x SAMPLES tracer exits, with their (fixed) noise floors."""
     configs = []
     for n, (config, features, exits) in enumerate(load_eval_set(data)):
         if n >= limit:
             break
         if len(exits) >= 2 * SAMPLES:
-            configs.append((config, np.asarray(features, np.float32), np.asarray(exits[:SAMPLES], np.float32),
-                            np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)))
+            trained = np.asarray(exits[:SAMPLES], np.float32)
+            held_out = np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
+            spread = mean_distance(held_out, held_out)
+            floor = energy_distance(held_out, np.asarray(trained, np.float64), spread)
+            configs.append(Config(config, np.asarray(features, np.float32), trained, held_out, spread, floor))
     return configs
 
 
@@ -68,26 +83,25 @@ def summarise(rows: list[dict]) -> dict:
             "median": float(np.median(ratios)), "configs": rows}
 
 
-def evaluate(params, stats, configs, latent_z: int, seed: int) -> list[dict]:
+def evaluate(params, stats, configs: list[Config], latent_z: int, seed: int) -> list[dict]:
     """Energy distance of the model's samples to each config's held-out exits, and the noise floor."""
     sample = params_sampler(params, stats, EVAL_SURFACE_STEPS)
     rng = np.random.default_rng(seed)
     rows = []
-    for config, features, trained, held_out in configs:
-        exits, _ = sample(features, rng.standard_normal((SAMPLES, latent_z)).astype(np.float32))
-        yy = mean_distance(held_out, held_out)
-        rows.append({"config": int(config["config"]),
-                     "model_distance": energy_distance(held_out, exits, yy),
-                     "noise_floor": energy_distance(held_out, np.asarray(trained, np.float64), yy)})
+    for c in configs:
+        exits, _ = sample(c.features, rng.standard_normal((SAMPLES, latent_z)).astype(np.float32))
+        rows.append({"config": int(c.config["config"]),
+                     "model_distance": energy_distance(c.held_out, exits, c.held_out_spread),
+                     "noise_floor": c.noise_floor})
     return rows
 
 
-def training_rows(configs) -> data_lib.Batch:
+def training_rows(configs: list[Config]) -> data_lib.Batch:
     """Every config's training exits, each with its config's raw features and absorption."""
     return data_lib.Batch(
-        np.concatenate([np.repeat(f[None], SAMPLES, 0) for _, f, _, _ in configs]),
-        np.concatenate([e for _, _, e, _ in configs]),
-        np.repeat(np.array([c["absorption"] for c, _, _, _ in configs], np.float32), SAMPLES))
+        np.concatenate([np.repeat(c.features[None], SAMPLES, 0) for c in configs]),
+        np.concatenate([c.trained for c in configs]),
+        np.repeat(np.array([c.config["absorption"] for c in configs], np.float32), SAMPLES))
 
 
 def fine_tune(step, optimizer, params, rows: data_lib.Batch, steps: int, batch: int, seed: int, eval_every: int,
@@ -161,7 +175,7 @@ def main() -> None:
                          args.eval_every, lambda p: evaluate(p, stats, selected, model.latent_dim, args.seed), desc)
 
     if args.per_config:
-        runs = [tune([c], f"config {int(c[0]['config'])} ({n + 1}/{len(configs)})") for n, c in enumerate(configs)]
+        runs = [tune([c], f"config {int(c.config['config'])} ({n + 1}/{len(configs)})") for n, c in enumerate(configs)]
         history = [{"step": at[0]["step"], "configs": [row for r in at for row in r["configs"]]} for at in zip(*runs)]
     else:
         history = tune(configs, "fine-tuning")
@@ -172,8 +186,7 @@ def main() -> None:
     if args.out:
         write_json(args.out, {"checkpoint": str(args.checkpoint), "data": str(args.data),
                               "per_config": args.per_config, "widen": args.widen, "lr": args.lr,
-                              "decay_steps": args.decay_steps,
-                              "history": history})
+                              "decay_steps": args.decay_steps, "history": history})
 
 
 if __name__ == "__main__":
