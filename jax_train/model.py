@@ -169,11 +169,16 @@ def init_params(seed: int, config: ModelConfig = ModelConfig()) -> Params:
     for name in NET_NAMES:
         layers = []
         for fan_in, fan_out in zip(sizes[name][:-1], sizes[name][1:]):
-            limit = np.sqrt(6.0 / (fan_in + fan_out))
-            weight = rng.uniform(-limit, limit, (fan_in, fan_out)).astype(np.float32)
+            weight = _glorot_uniform(rng, fan_in, fan_out, fan_out)
             layers.append(Dense(jnp.asarray(weight), jnp.zeros((fan_out,), jnp.float32)))
         params[name] = tuple(layers)
     return params
+
+
+def _glorot_uniform(rng: np.random.Generator, fan_in: int, fan_out: int, columns: int) -> np.ndarray:
+    """``columns`` columns of a Glorot-uniform [fan_in, fan_out] weight, float32."""
+    limit = np.sqrt(6.0 / (fan_in + fan_out))
+    return rng.uniform(-limit, limit, (fan_in, columns)).astype(np.float32)
 
 
 def widen(
@@ -200,8 +205,7 @@ def widen(
         for i in range(len(hidden)):
             weight, bias = layers[i]
             extra = width - weight.shape[1]
-            limit = np.sqrt(6.0 / (weight.shape[0] + width))
-            new_in = rng.uniform(-limit, limit, (weight.shape[0], extra)).astype(np.float32)
+            new_in = _glorot_uniform(rng, weight.shape[0], width, extra)
             new_bias = np.zeros(extra, np.float32)
             layers[i] = Dense(np.concatenate([weight, new_in], 1), np.concatenate([bias, new_bias]))
             # The next layer's new input rows: the new units' outgoing weights.
