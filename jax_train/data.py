@@ -8,11 +8,15 @@ A data set is a folder with ``manifest.json`` (format version 1) and one
 * ``exits.npy``      f32 [n, 3]: exit position, scaled incident frame (sigma_n);
 * ``absorption.npy`` f32 [n]: absorbed / (absorbed + exited) of the config;
 * ``split.npy``      u8 [n]: 0 train, 1 validation (by shape instance);
+* ``config_index.npy`` i64 [n]: the config each sample's exit belongs to
+  (its K exits are consecutive rows);
 
-and further files (``config_index.npy``, ``configs.npy``, ``stats.json``)
-that training does not need. Arrays are opened with ``mmap_mode="r"``,
+and further files (``configs.npy``, ``stats.json``) that training does not
+need. Arrays are opened with ``mmap_mode="r"``,
 checked against the manifest, and the rows of each split are copied into
-contiguous in-memory arrays (108 bytes per sample: 1.7 GiB for 16M samples).
+contiguous in-memory arrays (116 bytes per sample: 1.8 GiB for 16M samples).
+:func:`group_by_config` regroups a split into whole configs (each config's
+features once, all its exits together) for training by config.
 
 Standardisation statistics come from the manifest's training-split
 statistics only (``statistics.train``); a standard deviation below 1e-12
@@ -74,10 +78,29 @@ class Split(NamedTuple):
     features: np.ndarray  # [n, 23] float32, raw
     exits: np.ndarray  # [n, 3] float32, raw (scaled local frame)
     absorption: np.ndarray  # [n] float32 in [0, 1]
+    config: np.ndarray  # [n] int64, global config index
 
     @property
     def size(self) -> int:
         """Number of samples."""
+        return self.features.shape[0]
+
+
+class ConfigBatch(NamedTuple):
+    """Whole configs: each config's features once, with all K of its exits.
+
+    A config whose walk gave up before K exits (low albedo) has fewer; its
+    rows from ``count`` on are zeros and carry no weight.
+    """
+
+    features: np.ndarray  # [C, 23] float32, raw
+    exits: np.ndarray  # [C, K, 3] float32, raw; rows >= count are 0
+    count: np.ndarray  # [C] float32, exits of the config, 1..K
+    absorption: np.ndarray  # [C] float32 in [0, 1]
+
+    @property
+    def size(self) -> int:
+        """Number of configs."""
         return self.features.shape[0]
 
 
@@ -223,11 +246,13 @@ def load_shard(root: Path, entry: dict) -> tuple[Split, Split]:
     exits = _open(shard_dir, "exits.npy", np.float32, (None, len(EXIT_NAMES)))
     absorption = _open(shard_dir, "absorption.npy", np.float32, (None,))
     split = _open(shard_dir, "split.npy", np.uint8, (None,))
+    config = _open(shard_dir, "config_index.npy", np.int64, (None,))
     for file, array in (
         ("features.npy", features),
         ("exits.npy", exits),
         ("absorption.npy", absorption),
         ("split.npy", split),
+        ("config_index.npy", config),
     ):
         if array.shape[0] != n:
             raise DataError(
@@ -250,7 +275,7 @@ def load_shard(root: Path, entry: dict) -> tuple[Split, Split]:
     if np.any((absorption < 0) | (absorption > 1)):
         raise DataError(f"{name}: absorption.npy has values outside [0, 1]")
     return tuple(
-        Split(np.asarray(features[mask]), np.asarray(exits[mask]), np.asarray(absorption[mask]))
+        Split(*(np.asarray(a[mask]) for a in (features, exits, absorption, config)))
         for mask in (is_train, ~is_train)
     )
 
@@ -290,6 +315,34 @@ def load_dataset(root: str | Path) -> Dataset:
             f"{train.size} training samples in the shards"
         )
     return Dataset(root, manifest, sha, standardization_from_manifest(manifest), train, validation)
+
+
+def group_by_config(split: Split) -> ConfigBatch:
+    """The split's rows regrouped into whole configs, in order of first appearance.
+
+    Raises:
+      DataError: when a config's rows are not consecutive (gen-data writes
+        them so; anything else is not its output).
+    """
+    if split.size == 0:
+        return ConfigBatch(
+            split.features, np.zeros((0, 1, split.exits.shape[1]), np.float32),
+            np.zeros(0, np.float32), split.absorption,
+        )
+    starts = np.flatnonzero(np.r_[True, split.config[1:] != split.config[:-1]])
+    if starts.size != np.unique(split.config).size:
+        raise DataError("the rows of some config are not consecutive (config_index.npy)")
+    count = np.diff(np.r_[starts, split.size])
+    k = int(count.max())
+    valid = np.arange(k)[None, :] < count[:, None]  # [C, K]
+    rows = np.where(valid, starts[:, None] + np.arange(k)[None, :], starts[:, None])
+    exits = np.where(valid[..., None], split.exits[rows], np.float32(0))
+    return ConfigBatch(
+        np.ascontiguousarray(split.features[starts]),
+        np.ascontiguousarray(exits, np.float32),
+        count.astype(np.float32),
+        np.ascontiguousarray(split.absorption[starts]),
+    )
 
 
 def instance_descriptions(shard_dir: Path) -> dict[int, str]:
@@ -360,15 +413,16 @@ class BatchStream:
     """Serves the batches of a :class:`BatchOrder`, caching the current epoch.
 
     Args:
-      split: the rows to batch.
+      split: the rows to batch (batches are :class:`Batch`), or whole configs
+        from :func:`group_by_config` (batches are :class:`ConfigBatch`).
       seed: data order seed.
-      batch_size: samples per batch.
+      batch_size: samples (or configs) per batch.
 
     Raises:
       DataError: when the split holds fewer samples than one batch.
     """
 
-    def __init__(self, split: Split, seed: int, batch_size: int):
+    def __init__(self, split: Split | ConfigBatch, seed: int, batch_size: int):
         if split.size < batch_size:
             raise DataError(
                 f"the split holds {split.size} samples, fewer than one batch of {batch_size}"
@@ -378,7 +432,7 @@ class BatchStream:
         self._epoch = -1
         self._perm = np.empty(0, np.int64)
 
-    def batch(self, step: int) -> Batch:
+    def batch(self, step: int) -> Batch | ConfigBatch:
         """The batch consumed at training step ``step`` (0-based)."""
         epoch, index = self.order.position(step)
         if epoch != self._epoch:
@@ -386,7 +440,10 @@ class BatchStream:
         rows = np.sort(
             self._perm[index * self.order.batch_size : (index + 1) * self.order.batch_size]
         )
-        return Batch(self.split.features[rows], self.split.exits[rows], self.split.absorption[rows])
+        s = self.split
+        if isinstance(s, ConfigBatch):
+            return ConfigBatch(*(a[rows] for a in s))
+        return Batch(s.features[rows], s.exits[rows], s.absorption[rows])
 
 
 def fixed_batches(split: Split, batch_size: int, max_samples: int) -> list[Batch]:

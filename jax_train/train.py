@@ -23,7 +23,13 @@ with the authors' w0 = 100, w1 = 5000 by default (``--exit-weight``,
     L = w0 * mean_i ES(g(f_i, .), x_i) + w1 * MSE(a(f), absorption)
     ES(P, x) = E|X - x| - 1/2 E|X - X'|,  X, X' ~ P  (``--exit-samples`` draws)
 
-in standardised exit units. The energy score is strictly proper (Gneiting and
+in standardised exit units. With ``--batch-unit config`` a batch holds whole
+configs: all K exits of each config are scored against the same m draws,
+
+    mean over the batch's exits of ES(g(f_c, .), x_ck),
+
+the same objective in expectation, with K times the exits per decoder draw.
+The energy score is strictly proper (Gneiting and
 Raftery 2007): its expectation over the data is the energy distance between
 the model's and the tracer's exit distributions (halved) plus a constant, so
 it trains the decoder, with z ~ N(0, I4) as at render time, on the measure
@@ -54,8 +60,11 @@ not stopped.
 
 ``--init CHECKPOINT`` starts a new run (step 0, fresh Adam state, its own
 ``--seed`` and schedule) from another run's parameters: a second stage with a
-lower learning rate or larger batch. The source must have the same networks
-and data; its step and parameter hash are recorded in the run config.
+lower learning rate or larger batch. The source may also be an exported model
+folder (``models/``): its ONNX initializers are the feature, absorption and
+decoder parameters (the encoder, which the export drops, starts fresh). The
+source must have the same networks and data; its step and parameter hash are
+recorded in the run config.
 """
 
 from __future__ import annotations
@@ -104,6 +113,8 @@ class LossWeights(NamedTuple):
 
 
 OBJECTIVES = ("vae", "energy")
+#: What ``--batch`` counts: single exits (rows), or whole configs with all their exits.
+BATCH_UNITS = ("exit", "config")
 
 
 class Objective(NamedTuple):
@@ -162,6 +173,7 @@ class RunConfig(NamedTuple):
     manifest_sha256: str
     num_train: int
     init: dict | None = None  # {"step", "params_sha256"} of the --init source
+    batch_unit: str = "exit"  # one of BATCH_UNITS
 
     def to_json(self) -> dict:
         """JSON form (nested NamedTuples become objects)."""
@@ -175,6 +187,7 @@ class RunConfig(NamedTuple):
             "manifest_sha256": self.manifest_sha256,
             "num_train": self.num_train,
             "init": self.init,
+            "batch_unit": self.batch_unit,
         }
 
 
@@ -203,6 +216,11 @@ def kl_divergence(mean: jax.Array, log_variance: jax.Array) -> jax.Array:
     return 0.5 * jnp.sum(jnp.square(mean) + jnp.exp(log_variance) - 1.0 - log_variance, axis=-1)
 
 
+def _norm(d: jax.Array) -> jax.Array:
+    """|d| over the last axis, with a tiny floor so the gradient stays finite at d = 0."""
+    return jnp.sqrt(jnp.sum(jnp.square(d), axis=-1) + 1e-12)
+
+
 def energy_score(samples: jax.Array, target: jax.Array) -> jax.Array:
     """Unbiased estimate of the energy score ES(P, x) = E|X - x| - 1/2 E|X - X'| per row.
 
@@ -217,14 +235,29 @@ def energy_score(samples: jax.Array, target: jax.Array) -> jax.Array:
       Gneiting, Raftery. Strictly Proper Scoring Rules, Prediction, and
       Estimation. JASA 102(477), 2007, Sec. 4.3.
     """
-
-    def norm(d):  # |d|, with a tiny floor so the gradient stays finite at d = 0
-        return jnp.sqrt(jnp.sum(jnp.square(d), axis=-1) + 1e-12)
-
     m = samples.shape[1]
-    fit = jnp.mean(norm(samples - target[:, None, :]), axis=1)
-    spread = jnp.sum(norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
+    fit = jnp.mean(_norm(samples - target[:, None, :]), axis=1)
+    spread = jnp.sum(_norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
     return fit - spread / (2 * m * (m - 1))
+
+
+def config_energy_score(samples: jax.Array, targets: jax.Array, count: jax.Array) -> jax.Array:
+    """Sum of the energy scores of each config's exits against its shared draws.
+
+    Args:
+      samples: [C, m, d] float32, m >= 2 independent draws X_j ~ P_c per config.
+      targets: [C, K, d] float32, the config's observed exits; rows >= count ignored.
+      count: [C] float32, exits of each config.
+
+    Returns:
+      [C] float32: sum_{k < count} ES(P_c, x_ck), each term estimated as in
+      :func:`energy_score` with the same m draws.
+    """
+    m, k = samples.shape[1], targets.shape[1]
+    valid = jnp.arange(k)[None, :] < count[:, None]  # [C, K]
+    fit = jnp.mean(_norm(samples[:, :, None, :] - targets[:, None, :, :]), axis=1)  # [C, K]
+    spread = jnp.sum(_norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
+    return jnp.sum(jnp.where(valid, fit, 0.0), axis=1) - count * spread / (2 * m * (m - 1))
 
 
 def standardize(x: jax.Array, mean: np.ndarray, std: np.ndarray) -> jax.Array:
@@ -233,9 +266,10 @@ def standardize(x: jax.Array, mean: np.ndarray, std: np.ndarray) -> jax.Array:
 
 
 def latent_and_exits(
-    params: model_lib.Params, batch: data_lib.Batch, stats: data_lib.Standardization
+    params: model_lib.Params, batch: data_lib.Batch | data_lib.ConfigBatch, stats: data_lib.Standardization
 ) -> tuple[jax.Array, jax.Array]:
-    """Latent features [B, 64] of the standardised features, and the standardised exits [B, 3]."""
+    """Latent features [B, 64] of the standardised features, and the standardised exits
+    ([B, 3], or [B, K, 3] for a ConfigBatch)."""
     features = standardize(batch.features, stats.feature_mean, stats.feature_std)  # [B, 23]
     exits = standardize(batch.exits, stats.exit_mean, stats.exit_std)
     return model_lib.feature_net(params, features), exits
@@ -291,7 +325,10 @@ def loss_fn(
 
     Args:
       params: model parameters.
-      batch: raw features [B, 23], exits [B, 3], absorption [B].
+      batch: raw features [B, 23], exits [B, 3], absorption [B]; or a
+        ConfigBatch of whole configs (energy objective only), whose exits and
+        absorption errors are weighted by each config's exit count, so that
+        every exit counts once as in a batch of rows.
       key: PRNG key of the z samples (reparameterised posterior, or prior).
       stats: training-split standardisation.
       weights: loss term weights.
@@ -305,8 +342,17 @@ def loss_fn(
     coefficients = batch.features[:, : model_lib.NUM_COEFFICIENTS]
     absorption = model_lib.absorption_net(params, latent)[:, 0]  # [B]
     absorption_error = absorption - batch.absorption
-    absorption_mse = jnp.mean(jnp.square(absorption_error))
+    by_config = isinstance(batch, data_lib.ConfigBatch)
+    if by_config:  # each config weighted by its exits, as its rows would be
+        weight = batch.count / jnp.sum(batch.count)
+        absorption_mse = jnp.sum(weight * jnp.square(absorption_error))
+        absorption_mae = jnp.sum(weight * jnp.abs(absorption_error))
+    else:
+        absorption_mse = jnp.mean(jnp.square(absorption_error))
+        absorption_mae = jnp.mean(jnp.abs(absorption_error))
     nan = jnp.full((), jnp.nan, jnp.float32)
+    if by_config and objective.kind != "energy":
+        raise ValueError("whole-config batches train the energy objective only")
     if objective.kind == "vae":
         mean, log_variance = model_lib.encoder(params, exits, latent)  # [B, 4] x 2
         eps = jax.random.normal(key, mean.shape, mean.dtype)
@@ -319,7 +365,10 @@ def loss_fn(
     elif objective.kind == "energy":
         kl, exit_mse = jnp.zeros((), jnp.float32), nan
         draws = prior_samples(params, latent, coefficients, key, objective.samples, stats, surface_steps)
-        score = jnp.mean(energy_score(draws, exits))
+        if by_config:
+            score = jnp.sum(config_energy_score(draws, exits, batch.count)) / jnp.sum(batch.count)
+        else:
+            score = jnp.mean(energy_score(draws, exits))
         exit_term = weights.exit * score
     else:
         raise ValueError(f"unknown objective {objective.kind!r}; expected one of {OBJECTIVES}")
@@ -330,7 +379,7 @@ def loss_fn(
         exit_mse=exit_mse,
         energy_score=score,
         absorption_mse=absorption_mse,
-        absorption_mae=jnp.mean(jnp.abs(absorption_error)),
+        absorption_mae=absorption_mae,
         grad_norm=jnp.zeros((), jnp.float32),
     )
     return loss, metrics
@@ -539,6 +588,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         )
     meta["run"].setdefault("objective", Objective()._asdict())  # runs before --objective: VAE
     meta["run"].setdefault("init", None)  # runs before --init
+    meta["run"].setdefault("batch_unit", "exit")  # runs before --batch-unit
     config = model_lib.ModelConfig.from_json(meta["run"]["model"])
     named = {k.removeprefix("params/"): v for k, v in arrays.items() if k.startswith("params/")}
     try:
@@ -558,12 +608,27 @@ def params_sha256(params: model_lib.Params) -> str:
     return digest.hexdigest()
 
 
-def init_source(path: Path, model: model_lib.ModelConfig, manifest_sha256: str) -> tuple[model_lib.Params, dict]:
-    """Parameters of an ``--init`` checkpoint and their record for RunConfig.init.
+def init_source(
+    path: Path, model: model_lib.ModelConfig, manifest_sha256: str, seed: int
+) -> tuple[model_lib.Params, dict]:
+    """Parameters of an ``--init`` checkpoint or exported model folder, and their
+    record for RunConfig.init.
+
+    An exported model has no encoder; it is initialised from ``seed``.
 
     Raises:
       ValueError: other networks or other data than this run's.
     """
+    if path.is_dir():
+        from jax_train import export as export_lib  # export imports this module
+
+        meta, params, _ = export_lib.load_exported(path)
+        if model_lib.ModelConfig.from_json(meta["model"]).layer_sizes() != model.layer_sizes():
+            raise ValueError(f"{path}: --init model has other networks ({meta['model']})")
+        if meta["training"]["manifest_sha256"] != manifest_sha256:
+            raise ValueError(f"{path}: --init model was trained on other data (manifest hash differs)")
+        params = {**params, "encoder": model_lib.init_params(seed, model)["encoder"]}
+        return params, {"step": meta["training"]["steps"], "params_sha256": params_sha256(params)}
     ckpt = load_checkpoint(path)
     if model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).layer_sizes() != model.layer_sizes():
         raise ValueError(f"{path}: --init checkpoint has other networks ({ckpt.meta['run']['model']})")
@@ -673,6 +738,7 @@ class TrainOptions(NamedTuple):
     out: Path
     steps: int
     batch: int = 512
+    batch_unit: str = "exit"
     seed: int = 0
     resume: bool = False
     init: Path | None = None
@@ -714,7 +780,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         raise data_lib.DataError(f"{opts.data}: the training split is empty (an evaluation set?)")
     stats = dataset.standardization
     init_params, init = (
-        init_source(opts.init, opts.model, dataset.manifest_sha256) if opts.init else (None, None)
+        init_source(opts.init, opts.model, dataset.manifest_sha256, opts.seed) if opts.init else (None, None)
     )
     run = RunConfig(
         batch=opts.batch,
@@ -726,6 +792,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         manifest_sha256=dataset.manifest_sha256,
         num_train=dataset.train.size,
         init=init,
+        batch_unit=opts.batch_unit,
     )
     optimizer = make_optimizer(opts.schedule)
     lr_at = jax.jit(learning_rate_schedule(opts.schedule))
@@ -752,7 +819,14 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
             print(f"--resume: no checkpoint in {opts.out}, starting from step 0", file=sys.stderr)
         state = initial_state(run, optimizer, init_params)
 
-    stream = data_lib.BatchStream(dataset.train, opts.seed, opts.batch)
+    train_split = dataset.train
+    if opts.batch_unit == "config":
+        try:
+            train_split = data_lib.group_by_config(dataset.train)
+        except data_lib.DataError as e:
+            raise data_lib.DataError(f"{opts.data}: {e}") from e
+    stream = data_lib.BatchStream(train_split, opts.seed, opts.batch)
+    exits_per_unit = float(np.mean(train_split.count)) if opts.batch_unit == "config" else 1.0
     val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
     val_key = validation_key(opts.seed)
     steps = opts.model.surface_steps
@@ -794,7 +868,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
             if state.step % opts.log_every == 0 or state.step == opts.steps:
                 row = _mean_metrics(pending)
                 now = time.monotonic()
-                rate = (state.step - last_log[1]) * opts.batch / max(now - last_log[0], 1e-9)
+                rate = (state.step - last_log[1]) * opts.batch * exits_per_unit / max(now - last_log[0], 1e-9)
                 last_log = (now, state.step)
                 history.append(
                     {
@@ -856,7 +930,14 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         "--batch",
         type=int,
         default=TrainOptions._field_defaults["batch"],
-        help="samples per step (default 512; authors: 32)",
+        help="samples per step (default 512; authors: 32), exits or configs (--batch-unit)",
+    )
+    p.add_argument(
+        "--batch-unit",
+        choices=BATCH_UNITS,
+        default=TrainOptions._field_defaults["batch_unit"],
+        help="exit: a batch is single exits (default); config: whole configs, each with all its "
+        "exits scored against the same draws (energy objective only)",
     )
     p.add_argument(
         "--lr",
@@ -882,7 +963,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         "--init",
         type=Path,
         default=None,
-        help="start from this checkpoint's parameters (fresh optimiser, step 0; same networks and data)",
+        help="start from the parameters of this checkpoint or exported model folder "
+        "(fresh optimiser, step 0; same networks and data)",
     )
     p.add_argument(
         "--checkpoint-minutes",
@@ -934,6 +1016,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
     for name in ("steps", "batch", "log_every", "val_every", "decay_steps", "exit_weight", "absorption_weight"):
         if not getattr(a, name) > 0:  # also refuses a NaN weight
             p.error(f"--{name.replace('_', '-')} must be positive")
+    if a.batch_unit == "config" and a.objective != "energy":
+        p.error("--batch-unit config needs --objective energy (the VAE scores one exit at a time)")
     if a.exit_samples < 2:
         p.error("--exit-samples must be at least 2 (the energy score's spread term needs pairs)")
     if not 0 <= a.surface_steps <= model_lib.MAX_SURFACE_STEPS:
@@ -943,6 +1027,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         out=a.out,
         steps=a.steps,
         batch=a.batch,
+        batch_unit=a.batch_unit,
         seed=a.seed,
         resume=a.resume,
         init=a.init,

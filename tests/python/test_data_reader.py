@@ -96,6 +96,29 @@ def test_batch_order_is_a_function_of_seed_and_step(synth):
     assert a.order.position(2 * bpe + 3) == (2, 3)
 
 
+def test_group_by_config_holds_each_configs_exits_together(gen_data):
+    split = data_lib.load_dataset(gen_data).train
+    grouped = data_lib.group_by_config(split)
+    configs = np.unique(split.config)
+    assert grouped.size == configs.size and grouped.count.sum() == split.size
+    assert grouped.exits.shape == (configs.size, 16, 3) and grouped.count.max() == 16
+    for c, index in enumerate(split.config[np.r_[True, split.config[1:] != split.config[:-1]]]):
+        rows = split.config == index
+        n = int(grouped.count[c])
+        assert n == rows.sum()
+        np.testing.assert_array_equal(grouped.exits[c, :n], split.exits[rows])
+        assert not grouped.exits[c, n:].any()  # padding
+        assert (split.features[rows] == grouped.features[c]).all()
+        assert (split.absorption[rows] == grouped.absorption[c]).all()
+    # Batches of whole configs, in the same (seed, step) order as rows.
+    batch = data_lib.BatchStream(grouped, seed=1, batch_size=8).batch(3)
+    assert isinstance(batch, data_lib.ConfigBatch) and batch.exits.shape == (8, 16, 3)
+    # Rows of a config that are not consecutive are not gen-data's output.
+    swapped = data_lib.Split(*(a[np.r_[0, 16, 1:16, 17:split.size]] for a in split))
+    with pytest.raises(data_lib.DataError, match="not consecutive"):
+        data_lib.group_by_config(swapped)
+
+
 def test_too_small_split_is_refused(synth):
     split = data_lib.load_dataset(synth).train
     with pytest.raises(data_lib.DataError, match="fewer than one batch"):

@@ -331,3 +331,25 @@ def test_cli_exports(trained, tmp_path, capsys):
         assert all(np.array_equal(a[k], b[k]) for k in b.files)
     assert export_lib.main(["--checkpoint", str(tmp_path / "missing.npz"), "--out", str(out)]) == 1
     assert "cannot read checkpoint" in capsys.readouterr().err
+
+
+def test_a_run_starts_from_an_exported_model(trained, tmp_path):
+    # The ONNX initializers are the parameters: a run --init from the model folder starts
+    # where the checkpoint ended (the encoder, which is not exported, starts fresh).
+    tiny = train_lib.Schedule(lr=1e-12)
+    opts = dict(steps=1, batch=64, schedule=tiny, model=model_lib.ModelConfig(surface_steps=2), progress=False)
+    state, _ = train_lib.train(
+        train_lib.TrainOptions(data=trained["data"], out=tmp_path / "run", init=trained["models"], **opts)
+    )
+    ckpt = train_lib.load_checkpoint(trained["checkpoint"])
+    for net in ("feature_net", "absorption_net", "decoder"):
+        for a, b in zip(jax.tree_util.tree_leaves(ckpt.params[net]), jax.tree_util.tree_leaves(state.params[net]), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    run = train_lib.load_checkpoint(tmp_path / "run" / "checkpoint.npz").meta["run"]
+    assert run["init"]["step"] == ckpt.step == 60
+    other = synthetic.write_dataset(tmp_path / "other", synthetic.SyntheticSpec(shards=2, configs_per_shard=64, seed=1))
+    with pytest.raises(ValueError, match="other data"):
+        train_lib.train(train_lib.TrainOptions(data=other, out=tmp_path / "other-run", init=trained["models"], **opts))
+    wide = dict(opts, model=model_lib.ModelConfig(feature_widths=(64, 64, 32)))
+    with pytest.raises(ValueError, match="other networks"):
+        train_lib.train(train_lib.TrainOptions(data=trained["data"], out=tmp_path / "wide", init=trained["models"], **wide))

@@ -87,29 +87,36 @@ def test_learns_the_known_answer(sphere, tmp_path):
     assert np.median(np.linalg.norm(recon - v.exits, axis=1)) < 0.1 * spec.radius
 
 
-def test_energy_objective_samples_the_known_answer(tmp_path):
-    # Without an encoder: the score of prior draws alone puts them on the sphere, uniformly.
-    # 16 exits per config, so that the decoder cannot memorise each config's exits.
-    spec = synthetic.SyntheticSpec(shards=2, configs_per_shard=512, exits_per_config=16, radius=2.0)
-    root = synthetic.write_dataset(tmp_path / "data", spec)
-    objective = train_lib.Objective("energy", samples=8)
-    state, history = train_lib.train(
-        options(root, tmp_path / "run", 2000, batch=256, val_every=1000, objective=objective)
-    )
-    ds = data_lib.load_dataset(root)
+def sphere_score_floor(ds: data_lib.Dataset, spec: synthetic.SyntheticSpec) -> float:
+    """The score of the true distribution (uniform on the sphere) on the validation exits."""
     s, v = ds.standardization, ds.validation
-    # The score of the true distribution (uniform on the sphere) on the validation exits: the floor.
-    rng = np.random.default_rng(0)
-    true = rng.standard_normal((v.size, 8, 3))
+    true = np.random.default_rng(0).standard_normal((v.size, 8, 3))
     true *= spec.radius / np.linalg.norm(true, axis=-1, keepdims=True)
-    floor = float(np.mean(train_lib.energy_score(
+    return float(np.mean(train_lib.energy_score(
         jnp.asarray((true - s.exit_mean) / s.exit_std, jnp.float32),
         train_lib.standardize(jnp.asarray(v.exits), s.exit_mean, s.exit_std),
     )))  # fmt: skip
+
+
+@pytest.mark.parametrize("unit, configs_per_shard, batch", [("exit", 512, 256), ("config", 2048, 32)])
+def test_energy_objective_samples_the_known_answer(tmp_path, unit, configs_per_shard, batch):
+    # Without an encoder: the score of prior draws alone puts them on the sphere, uniformly.
+    # 16 exits per config, so that the decoder cannot memorise each config's exits. Whole
+    # configs (32 of them, 512 exits against 256 draws a batch) need more configs: a batch
+    # sees 16 times the exits per draw, and 1024 configs would be memorised in these steps.
+    spec = synthetic.SyntheticSpec(shards=2, configs_per_shard=configs_per_shard, exits_per_config=16, radius=2.0)
+    root = synthetic.write_dataset(tmp_path / "data", spec)
+    objective = train_lib.Objective("energy", samples=8)
+    state, history = train_lib.train(
+        options(root, tmp_path / "run", 2000, batch=batch, batch_unit=unit, val_every=1000, objective=objective)
+    )
+    ds = data_lib.load_dataset(root)
+    s, v = ds.standardization, ds.validation
+    floor = sphere_score_floor(ds, spec)
     train_rows = [r for r in history if r["split"] == "train"]
     val = [r for r in history if r["split"] == "validation"]
     assert train_rows[0]["energy_score"] > floor + 0.05
-    assert val[-1]["energy_score"] < floor + 0.03
+    assert val[-1]["energy_score"] < floor + 0.03, (val[-1]["energy_score"], floor)
 
     latent = model_lib.feature_net(
         state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
@@ -120,6 +127,8 @@ def test_energy_objective_samples_the_known_answer(tmp_path):
     assert abs(np.median(radius) - spec.radius) < 0.05 * spec.radius, np.median(radius)
     directions = exits / radius[:, None]
     assert np.linalg.norm(directions.mean(0)) < 0.1  # uniform: mean of unit vectors ~ 0
+    absorption = np.asarray(model_lib.absorption_net(state.params, latent))[:, 0]
+    assert np.abs(absorption - synthetic.true_absorption(v.features, spec)).mean() < 0.03
 
 
 def test_surface_steps_land_samples_on_the_polynomial(tmp_path):
@@ -156,9 +165,13 @@ def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
     ]
 
 
-def test_resume_is_bit_for_bit(small, tmp_path):
-    # 40 steps of batch 64 over 512 training rows: the break at step 13 is mid-epoch.
+@pytest.mark.parametrize("unit", train_lib.BATCH_UNITS)
+def test_resume_is_bit_for_bit(small, tmp_path, unit):
+    # 40 steps of batch 64 over 512 training rows (or 5 of the 64 training configs of
+    # 8 exits): the break at step 13 is mid-epoch.
     common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0)
+    if unit == "config":
+        common.update(batch=5, batch_unit=unit, objective=train_lib.Objective("energy", 4))
     whole, whole_history = train_lib.train(options(small, tmp_path / "whole", 40, **common))
     train_lib.train(options(small, tmp_path / "split", 13, **common))
     resumed, resumed_history = train_lib.train(
@@ -213,9 +226,12 @@ def test_loss_options_from_the_command_line(small, tmp_path):
     train_lib.train(options(small, out, 2, batch=64))
     with pytest.raises(ValueError, match=r"weights\.exit: checkpoint 100\.0, now 1000\.0"):
         train_lib.train(options(small, out, 4, batch=64, resume=True, weights=opts.weights))
-    energy = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--objective", "energy",
-                                   "--exit-samples", "4"])  # fmt: skip
+    energy_args = lambda: ["--data", "d", "--out", "o", "--steps", "1", "--objective", "energy"]  # noqa: E731
+    energy = train_lib.parse_args([*energy_args(), "--exit-samples", "4"])
     assert energy.objective == train_lib.Objective("energy", 4)
+    assert train_lib.parse_args([*energy_args(), "--batch-unit", "config"]).batch_unit == "config"
+    with pytest.raises(SystemExit):  # the VAE scores one exit at a time
+        train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--batch-unit", "config"])
     limit = model_lib.MAX_SURFACE_STEPS
     stepped = ["--data", "d", "--out", "o", "--steps", "1", "--surface-steps", str(limit)]
     assert train_lib.parse_args(stepped).model.surface_steps == limit

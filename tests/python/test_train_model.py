@@ -213,6 +213,50 @@ def test_energy_score_is_proper_with_the_closed_form_minimum():
         assert scores[name][0] - mean > 4 * np.hypot(se, scores[name][1]), (name, scores)
 
 
+def test_config_energy_score_is_the_sum_of_the_exits_scores_with_shared_draws():
+    rng = np.random.default_rng(4)
+    samples, targets = rng.normal(size=(6, 5, 3)), rng.normal(size=(6, 4, 3))
+    count = np.array([4, 1, 3, 4, 2, 4], np.float32)
+    targets[1, 1:] = 1e6  # padding rows past the count must not matter
+    targets[4, 2:] = np.nan
+    got = np.asarray(train_lib.config_energy_score(jnp.asarray(samples), jnp.asarray(targets), jnp.asarray(count)))
+    for c in range(6):
+        k = int(count[c])
+        per_exit = train_lib.energy_score(jnp.asarray(np.repeat(samples[c : c + 1], k, 0)), jnp.asarray(targets[c, :k]))
+        assert got[c] == pytest.approx(float(np.sum(per_exit)), rel=1e-5)
+    # One exit per config is the per-row score.
+    one = train_lib.config_energy_score(jnp.asarray(samples), jnp.asarray(targets[:, :1]), jnp.ones(6))
+    np.testing.assert_allclose(one, train_lib.energy_score(jnp.asarray(samples), jnp.asarray(targets[:, 0])), rtol=1e-6)
+
+
+def test_config_batch_loss_weights_every_exit_once(params):
+    # A batch of whole configs scores each exit against its config's shared draws, and
+    # weights absorption errors by exit count: the objective of the same rows batched singly.
+    stats = data_lib.Standardization(
+        np.zeros(23, np.float32), np.ones(23, np.float32), np.zeros(3, np.float32), np.ones(3, np.float32)
+    )
+    rng = np.random.default_rng(1)
+    count = np.array([3, 1, 2, 3], np.float32)
+    exits = rng.normal(size=(4, 3, 3)).astype(np.float32)
+    exits[count[:, None] <= np.arange(3)] = 0
+    batch = data_lib.ConfigBatch(
+        rng.normal(size=(4, 23)).astype(np.float32), exits, count, rng.uniform(size=4).astype(np.float32)
+    )
+    objective, key = train_lib.Objective("energy", samples=4), jax.random.key(7)
+    loss, m = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(exit=10.0), objective, 2)
+    latent = model_lib.feature_net(params, jnp.asarray(batch.features))
+    absorption = np.asarray(model_lib.absorption_net(params, latent))[:, 0]
+    rows = np.repeat(np.arange(4), count.astype(int))  # each config once per exit
+    assert float(m.absorption_mse) == pytest.approx(np.mean((absorption[rows] - batch.absorption[rows]) ** 2), rel=1e-5)
+    assert float(m.absorption_mae) == pytest.approx(np.mean(np.abs(absorption[rows] - batch.absorption[rows])), rel=1e-5)
+    draws = train_lib.prior_samples(params, latent, jnp.asarray(batch.features[:, :20]), key, 4, stats, 2)
+    per_exit = train_lib.energy_score(draws[rows], jnp.asarray(exits[rows, np.concatenate([np.arange(int(c)) for c in count])]))
+    assert float(m.energy_score) == pytest.approx(float(np.mean(per_exit)), rel=1e-5)
+    assert float(loss) == pytest.approx(float(10 * m.energy_score + 5000 * m.absorption_mse), rel=1e-6)
+    with pytest.raises(ValueError, match="energy objective only"):
+        train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(), train_lib.Objective("vae"))
+
+
 def test_energy_loss_is_weighted_score_plus_absorption(params):
     stats = data_lib.Standardization(
         np.zeros(23, np.float32), np.ones(23, np.float32), np.zeros(3, np.float32), np.ones(3, np.float32)
