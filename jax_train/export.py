@@ -351,6 +351,7 @@ def build_metadata(
         "training": {
             "steps": ckpt.step,
             "batch": run["batch"],
+            "batch_unit": run["batch_unit"],
             "seed": run["seed"],
             "schedule": run["schedule"],
             "loss_weights": run["weights"],

@@ -912,6 +912,17 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     return state, history
 
 
+def _widths(text: str) -> tuple[int, ...]:
+    """'128,128,64' -> (128, 128, 64): positive layer widths."""
+    try:
+        widths = tuple(int(w) for w in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
+    if not all(w > 0 for w in widths):
+        raise argparse.ArgumentTypeError(f"{text!r}: every width must be positive")
+    return widths
+
+
 def parse_args(argv: list[str] | None = None) -> TrainOptions:
     """Parses the command line into TrainOptions."""
     p = argparse.ArgumentParser(
@@ -1011,6 +1022,15 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         default=model_lib.ModelConfig().surface_steps,
         help="damped Newton steps pulling each decoded exit onto P = 0 (default 0: the paper's decoder)",
     )
+    defaults = model_lib.ModelConfig()
+    for net in ("feature", "decoder"):
+        widths = getattr(defaults, f"{net}_widths")
+        p.add_argument(
+            f"--{net}-widths",
+            type=_widths,
+            default=widths,
+            help=f"comma-separated layer widths of the {net} net (default {','.join(map(str, widths))}, the authors')",
+        )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     a = p.parse_args(argv)
     for name in ("steps", "batch", "log_every", "val_every", "decay_steps", "exit_weight", "absorption_weight"):
@@ -1034,7 +1054,9 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         objective=Objective(a.objective, a.exit_samples),
-        model=model_lib.ModelConfig(surface_steps=a.surface_steps),
+        model=model_lib.ModelConfig(
+            feature_widths=a.feature_widths, decoder_widths=a.decoder_widths, surface_steps=a.surface_steps
+        ),
         checkpoint_minutes=a.checkpoint_minutes,
         log_every=a.log_every,
         val_every=a.val_every,

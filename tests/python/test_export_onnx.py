@@ -164,6 +164,7 @@ def test_metadata_round_trip(trained):
     assert meta["training"]["manifest_sha256"] == manifest_sha
     assert meta["training"]["steps"] == 60 and meta["training"]["validation"]["step"] == 60
     assert meta["training"]["objective"] == {"kind": "vae", "samples": 8}
+    assert meta["training"]["batch_unit"] == "exit"
     validation = meta["training"]["validation"]
     assert validation["exit_mse"] > 0 and validation["energy_score"] > 0  # VAE validation scores samples too
     for name, sha in meta["files_sha256"].items():
@@ -175,8 +176,8 @@ def test_energy_objective_exports_strict_json(trained, tmp_path):
     out = tmp_path / "run"
     train_lib.train(
         train_lib.TrainOptions(
-            data=trained["data"], out=out, steps=20, batch=64, val_every=10, progress=False,
-            objective=train_lib.Objective("energy", 4),
+            data=trained["data"], out=out, steps=20, batch=8, batch_unit="config", val_every=10,
+            progress=False, objective=train_lib.Objective("energy", 4),
         )
     )  # fmt: skip
     export_lib.export(out / "checkpoint.npz", tmp_path / "models")
@@ -186,6 +187,7 @@ def test_energy_objective_exports_strict_json(trained, tmp_path):
 
     meta = json.loads((tmp_path / "models" / "model.json").read_text(), parse_constant=refuse)
     assert meta["training"]["objective"] == {"kind": "energy", "samples": 4}
+    assert meta["training"]["batch"] == 8 and meta["training"]["batch_unit"] == "config"
     assert meta["training"]["validation"]["exit_mse"] is None
     assert meta["training"]["validation"]["energy_score"] > 0
 

@@ -235,6 +235,11 @@ def test_loss_options_from_the_command_line(small, tmp_path):
     limit = model_lib.MAX_SURFACE_STEPS
     stepped = ["--data", "d", "--out", "o", "--steps", "1", "--surface-steps", str(limit)]
     assert train_lib.parse_args(stepped).model.surface_steps == limit
+    wide = train_lib.parse_args([*energy_args(), "--feature-widths", "128,128,64", "--decoder-widths", "128,96"]).model
+    assert wide == model_lib.ModelConfig(feature_widths=(128, 128, 64), decoder_widths=(128, 96))
+    for bad in ("", "64,0", "64;64", "x"):
+        with pytest.raises(SystemExit):
+            train_lib.parse_args([*energy_args(), "--decoder-widths", bad])
     for bad in (["--exit-samples", "1"], ["--objective", "flow"], ["--surface-steps", "-1"],
                 ["--surface-steps", str(limit + 1)]):  # fmt: skip
         with pytest.raises(SystemExit):
