@@ -321,14 +321,11 @@ def group_by_config(split: Split) -> ConfigBatch:
     """The split's rows regrouped into whole configs, in order of first appearance.
 
     Raises:
-      DataError: when a config's rows are not consecutive (gen-data writes
-        them so; anything else is not its output).
+      DataError: on an empty split, or when a config's rows are not
+        consecutive (gen-data writes them so; anything else is not its output).
     """
     if split.size == 0:
-        return ConfigBatch(
-            split.features, np.zeros((0, 1, split.exits.shape[1]), np.float32),
-            np.zeros(0, np.float32), split.absorption,
-        )
+        raise DataError("no rows to group into configs")
     starts = np.flatnonzero(np.r_[True, split.config[1:] != split.config[:-1]])
     if starts.size != np.unique(split.config).size:
         raise DataError("the rows of some config are not consecutive (config_index.npy)")

@@ -117,6 +117,8 @@ def test_group_by_config_holds_each_configs_exits_together(gen_data):
     swapped = data_lib.Split(*(a[np.r_[0, 16, 1:16, 17:split.size]] for a in split))
     with pytest.raises(data_lib.DataError, match="not consecutive"):
         data_lib.group_by_config(swapped)
+    with pytest.raises(data_lib.DataError, match="no rows"):
+        data_lib.group_by_config(data_lib.Split(*(a[:0] for a in split)))
 
 
 def test_too_small_split_is_refused(synth):
