@@ -221,6 +221,11 @@ def _norm(d: jax.Array) -> jax.Array:
     return jnp.sqrt(jnp.sum(jnp.square(d), axis=-1) + 1e-12)
 
 
+def _pair_distance_sum(samples: jax.Array) -> jax.Array:
+    """sum_{j, k} |X_j - X_k| over each row's draws, [B, m, d] -> [B] (j = k adds only the norm's floor)."""
+    return jnp.sum(_norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
+
+
 def energy_score(samples: jax.Array, target: jax.Array) -> jax.Array:
     """Unbiased estimate of the energy score ES(P, x) = E|X - x| - 1/2 E|X - X'| per row.
 
@@ -237,8 +242,7 @@ def energy_score(samples: jax.Array, target: jax.Array) -> jax.Array:
     """
     m = samples.shape[1]
     fit = jnp.mean(_norm(samples - target[:, None, :]), axis=1)
-    spread = jnp.sum(_norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
-    return fit - spread / (2 * m * (m - 1))
+    return fit - _pair_distance_sum(samples) / (2 * m * (m - 1))
 
 
 def config_energy_score(samples: jax.Array, targets: jax.Array, count: jax.Array) -> jax.Array:
@@ -256,8 +260,7 @@ def config_energy_score(samples: jax.Array, targets: jax.Array, count: jax.Array
     m, k = samples.shape[1], targets.shape[1]
     valid = jnp.arange(k)[None, :] < count[:, None]  # [C, K]
     fit = jnp.mean(_norm(samples[:, :, None, :] - targets[:, None, :, :]), axis=1)  # [C, K]
-    spread = jnp.sum(_norm(samples[:, :, None, :] - samples[:, None, :, :]), axis=(1, 2))
-    return jnp.sum(jnp.where(valid, fit, 0.0), axis=1) - count * spread / (2 * m * (m - 1))
+    return jnp.sum(jnp.where(valid, fit, 0.0), axis=1) - count * _pair_distance_sum(samples) / (2 * m * (m - 1))
 
 
 def standardize(x: jax.Array, mean: np.ndarray, std: np.ndarray) -> jax.Array:
@@ -623,18 +626,16 @@ def init_source(
         from jax_train import export as export_lib  # export imports this module
 
         meta, params, _ = export_lib.load_exported(path)
-        if model_lib.ModelConfig.from_json(meta["model"]).layer_sizes() != model.layer_sizes():
-            raise ValueError(f"{path}: --init model has other networks ({meta['model']})")
-        if meta["training"]["manifest_sha256"] != manifest_sha256:
-            raise ValueError(f"{path}: --init model was trained on other data (manifest hash differs)")
         params = {**params, "encoder": model_lib.init_params(seed, model)["encoder"]}
-        return params, {"step": meta["training"]["steps"], "params_sha256": params_sha256(params)}
-    ckpt = load_checkpoint(path)
-    if model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"]).layer_sizes() != model.layer_sizes():
-        raise ValueError(f"{path}: --init checkpoint has other networks ({ckpt.meta['run']['model']})")
-    if ckpt.meta["run"]["manifest_sha256"] != manifest_sha256:
-        raise ValueError(f"{path}: --init checkpoint was trained on other data (manifest hash differs)")
-    return ckpt.params, {"step": ckpt.step, "params_sha256": params_sha256(ckpt.params)}
+        kind, step, source = "model", meta["training"]["steps"], {**meta["training"], "model": meta["model"]}
+    else:
+        ckpt = load_checkpoint(path)
+        kind, step, params, source = "checkpoint", ckpt.step, ckpt.params, ckpt.meta["run"]
+    if model_lib.ModelConfig.from_json(source["model"]).layer_sizes() != model.layer_sizes():
+        raise ValueError(f"{path}: --init {kind} has other networks ({source['model']})")
+    if source["manifest_sha256"] != manifest_sha256:
+        raise ValueError(f"{path}: --init {kind} was trained on other data (manifest hash differs)")
+    return params, {"step": step, "params_sha256": params_sha256(params)}
 
 
 def restore_state(ckpt: Checkpoint, optimizer: optax.GradientTransformation) -> TrainState:
