@@ -37,7 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 from common import ROOT, write_json
-from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance, params_sampler
+from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance, params_sampler, tracer_halves
 
 sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
@@ -67,12 +67,13 @@ def load_configs(data: Path, limit: int) -> list[Config]:
     for n, (config, features, exits) in enumerate(load_eval_set(data)):
         if n >= limit:
             break
-        if len(exits) >= 2 * SAMPLES:
-            trained = np.asarray(exits[:SAMPLES], np.float32)
-            held_out = np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
+        halves = tracer_halves(exits)
+        if halves is not None:
+            trained, held_out = halves
             spread = mean_distance(held_out, held_out)
-            floor = energy_distance(held_out, np.asarray(trained, np.float64), spread)
-            configs.append(Config(config, np.asarray(features, np.float32), trained, held_out, spread, floor))
+            floor = energy_distance(held_out, trained, spread)
+            features = np.asarray(features, np.float32)
+            configs.append(Config(config, features, trained.astype(np.float32), held_out, spread, floor))
     return configs
 
 

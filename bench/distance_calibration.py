@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from common import write_json
-from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance
+from model_quality import energy_distance, load_eval_set, mean_distance, tracer_halves
 
 
 def perturbations(b: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -46,9 +46,10 @@ def main() -> None:
     for n, (_, _, exits) in enumerate(load_eval_set(args.data)):
         if n >= args.configs:
             break
-        if len(exits) < 2 * SAMPLES:
+        halves = tracer_halves(exits)
+        if halves is None:
             continue
-        a, b = np.asarray(exits[:SAMPLES], np.float64), np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
+        a, b = halves
         aa = mean_distance(a, a)
         for name, x in perturbations(b, rng).items():
             distances.setdefault(name, []).append(energy_distance(a, x, aa))

@@ -26,11 +26,13 @@ in DATA's training split: on an evaluation set made with the training seed
 and shapes, most configs lie on shapes the model trained on, which tells what
 it has not learned apart from what it does not generalise.
 
-Prints a markdown table per material bucket and shape kind.
+Prints a markdown table per material bucket, shape kind and exit spread (the
+tracer's r90, the 90% quantile of the exits' distance from the entry point).
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -61,6 +63,14 @@ def energy_distance(x: np.ndarray, y: np.ndarray, xx: float | None = None) -> fl
 def radius_90(exits: np.ndarray) -> float:
     """Spread of exits: the 90% quantile of their distance from the entry point (the frame's origin)."""
     return float(np.quantile(np.linalg.norm(exits, axis=1), 0.9))
+
+
+def tracer_halves(exits: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The first and second SAMPLES tracer exits of a config, float64; None where it
+    has fewer than 2 x SAMPLES (very low albedo): too few for a noise floor."""
+    if len(exits) < 2 * SAMPLES:
+        return None
+    return np.asarray(exits[:SAMPLES], np.float64), np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
 
 
 def load_eval_set(data: Path):
@@ -127,21 +137,32 @@ def checkpoint_sampler(path: Path, steps: int | None):
     return params_sampler(ckpt.params, stats, config.surface_steps if steps is None else steps), config.latent_dim
 
 
+@functools.cache
+def _jitted_graphs():
+    """export's render-time functions compiled once, parameters as arguments: a
+    sampler of new parameters (``bench/capacity.py`` evaluates many) reuses them."""
+    import jax
+
+    from jax_train import export as export_lib
+
+    features = jax.jit(lambda arrays, x: export_lib.features_fn(arrays)(x))
+    decoder = jax.jit(lambda arrays, latent, z: export_lib.decoder_fn(arrays)(latent, z))
+    return features, decoder
+
+
 def params_sampler(params, stats: data_lib.Standardization, steps: int):
     """The sampler of parameters in memory (a run being trained), with ``steps`` surface steps."""
-    import jax
     import jax.numpy as jnp
 
     from jax_train import export as export_lib
 
     on_surface = surface_stepper(steps)
     arrays = export_lib.graph_params(params, stats)
-    features_graph = jax.jit(export_lib.features_fn(arrays["features"]))
-    decoder = jax.jit(export_lib.decoder_fn(arrays["decoder"]))
+    features_graph, decoder = _jitted_graphs()
 
     def sample(features, z):
-        latent, absorption = features_graph(features[None, :].astype(np.float32))
-        exits = decoder(jnp.repeat(latent, len(z), 0), z)
+        latent, absorption = features_graph(arrays["features"], features[None, :].astype(np.float32))
+        exits = decoder(arrays["decoder"], jnp.repeat(latent, len(z), 0), z)
         return on_surface(features, exits), float(absorption[0, 0])
 
     return sample
@@ -149,6 +170,17 @@ def params_sampler(params, stats: data_lib.Standardization, steps: int):
 
 def bucket_of(albedo_eff: float, g: float) -> str:
     return f"{'low' if albedo_eff < 0.5 else 'high'} albedo, {'low' if g < 0.475 else 'high'} g"
+
+
+#: Spread buckets by the tracer's r90 (sigma_n), bounded about at eval-v1's
+#: quartiles. Tight configs are those where the shape, not the material,
+#: confines the exits (thin parts, mostly meshes).
+SPREAD_BOUNDS = (1.4, 2.7, 3.6)
+SPREAD_BUCKETS = ("tracer r90 < 1.4", "tracer r90 1.4-2.7", "tracer r90 2.7-3.6", "tracer r90 >= 3.6")
+
+
+def spread_bucket_of(tracer_r90: float) -> str:
+    return SPREAD_BUCKETS[int(np.searchsorted(SPREAD_BOUNDS, tracer_r90, side="right"))]
 
 
 PLOT_PER_BUCKET = 2
@@ -252,11 +284,12 @@ def main() -> None:
             break
         if n % args.every:
             continue
-        if len(exits) < 2 * SAMPLES:
-            continue  # too few tracer exits for a noise floor (very low albedo)
+        halves = tracer_halves(exits)
+        if halves is None:
+            continue
+        a, b = halves
         z = rng.standard_normal((SAMPLES, latent_z)).astype(np.float32)
         model, absorption = sample(features, z)
-        a, b = np.asarray(exits[:SAMPLES], np.float64), np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
         aa = mean_distance(a, a)
         rows.append(
             {
@@ -303,6 +336,8 @@ def main() -> None:
         for g in ("low", "high"):
             name = f"{albedo} albedo, {g} g"
             buckets.append(summary(name, [r for r in rows if bucket_of(r["albedo_eff"], r["g"]) == name]))
+    for name in SPREAD_BUCKETS:
+        buckets.append(summary(name, [r for r in rows if spread_bucket_of(r["tracer_r90"]) == name]))
     buckets = [b for b in buckets if b]
     print("| bucket | configs | energy distance | noise floor | ratio | absorption MAE |")
     print("|---|---|---|---|---|---|")

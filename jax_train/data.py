@@ -416,13 +416,14 @@ class BatchStream:
       batch_size: samples (or configs) per batch.
 
     Raises:
-      DataError: when the split holds fewer samples than one batch.
+      DataError: when the split holds fewer samples (or configs) than one batch.
     """
 
     def __init__(self, split: Split | ConfigBatch, seed: int, batch_size: int):
         if split.size < batch_size:
+            unit = "configs" if isinstance(split, ConfigBatch) else "samples"
             raise DataError(
-                f"the split holds {split.size} samples, fewer than one batch of {batch_size}"
+                f"the split holds {split.size} {unit}, fewer than one batch of {batch_size}"
             )
         self.split = split
         self.order = BatchOrder(seed, batch_size, split.size)

@@ -119,11 +119,13 @@ def test_group_by_config_holds_each_configs_exits_together(gen_data):
         data_lib.group_by_config(swapped)
     with pytest.raises(data_lib.DataError, match="no rows"):
         data_lib.group_by_config(data_lib.Split(*(a[:0] for a in split)))
+    with pytest.raises(data_lib.DataError, match=f"holds {grouped.size} configs, fewer than one batch"):
+        data_lib.BatchStream(grouped, 0, grouped.size + 1)
 
 
 def test_too_small_split_is_refused(synth):
     split = data_lib.load_dataset(synth).train
-    with pytest.raises(data_lib.DataError, match="fewer than one batch"):
+    with pytest.raises(data_lib.DataError, match=f"holds {split.size} samples, fewer than one batch"):
         data_lib.BatchStream(split, 0, split.size + 1)
 
 
