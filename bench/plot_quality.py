@@ -18,11 +18,13 @@ from model_quality import SPREAD_BOUNDS  # noqa: E402
 
 def main(source: str, target: str) -> None:
     rows = json.loads(Path(source).read_text())["configs"]
+    r90 = np.array([r["tracer_r90"] for r in rows])
+    ratios = np.array([r["model_distance"] / r["noise_floor"] for r in rows])
+    mesh = np.array([r["mesh"] for r in rows])
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for mesh, colour, label in ((True, "tab:orange", "mesh configs"), (False, "tab:blue", "procedural configs")):
-        picked = [r for r in rows if r["mesh"] == mesh]
-        ax.scatter([r["tracer_r90"] for r in picked], [r["model_distance"] / r["noise_floor"] for r in picked],
-                   s=14, color=colour, alpha=0.75, label=f"{label} ({len(picked)})")
+    for kind, colour, label in ((True, "tab:orange", "mesh configs"), (False, "tab:blue", "procedural configs")):
+        picked = mesh == kind
+        ax.scatter(r90[picked], ratios[picked], s=14, color=colour, alpha=0.75, label=f"{label} ({picked.sum()})")
     for bound in SPREAD_BOUNDS:
         ax.axvline(bound, color="0.6", lw=0.8, ls=":")
     ax.axhline(3.0, color="tab:red", lw=1.0, ls="--", label="the bar (3x)")
@@ -31,7 +33,7 @@ def main(source: str, target: str) -> None:
     ax.set_yscale("log")
     ax.set_xlabel("tracer r90: 90% quantile of the exits' distance from the entry (sigma_n)")
     ax.set_ylabel("energy distance / noise floor")
-    ax.set_title(f"{len(rows)} configs, mean distance / mean floor {ratio:.2f}, median {np.median([r['model_distance'] / r['noise_floor'] for r in rows]):.2f}")
+    ax.set_title(f"{len(rows)} configs, mean distance / mean floor {ratio:.2f}, median {np.median(ratios):.2f}")
     ax.grid(True, which="both", alpha=0.25)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
