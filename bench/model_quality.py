@@ -73,10 +73,18 @@ def tracer_halves(exits: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(exits[:SAMPLES], np.float64), np.asarray(exits[SAMPLES : 2 * SAMPLES], np.float64)
 
 
-def load_eval_set(data: Path):
+def load_eval_set(data: Path, model_frame: str | None = None):
+    """(config row, features [23], tracer exits [n, 3]) per config of an evaluation set
+    whose incident frame suits a model trained in ``model_frame`` (data.FRAMES; None:
+    no model reads the features)."""
     manifest = json.loads((data / "manifest.json").read_text())
     if not manifest["parameters"].get("evaluation"):
         sys.exit(f"{data}: not an evaluation set (make one with `sss gen-data --evaluation`)")
+    frame = data_lib.FRAMES.get(manifest["version"])
+    # A model of the authors' frame trained on every rotation about z: any frame suits it.
+    if model_frame not in (None, "authors") and frame != model_frame:
+        sys.exit(f"{data}: features in the {frame} frame; the model reads the {model_frame} frame "
+                 f"(make the set with `sss gen-data --frame {model_frame}`)")
     columns = manifest["layout"]["configs"]
     for shard in manifest["shards"]:
         d = data / shard["name"]
@@ -273,13 +281,17 @@ def main() -> None:
 
     if args.checkpoint:
         sample, latent_z = checkpoint_sampler(args.checkpoint, args.surface_steps)
+        from jax_train import train as train_lib
+
+        model_frame = train_lib.load_checkpoint(args.checkpoint).meta["run"]["frame"]
     else:
         sample, latent_z = onnx_sampler(args.model, args.surface_steps)
+        model_frame = json.loads((args.model / "model.json").read_text())["training"].get("frame", "authors")
     rng = np.random.default_rng(args.seed)
     trained_on = data_lib.training_instances(args.training_data) if args.training_data else None
 
     rows, shown, worst = [], [], []
-    for n, (config, features, exits) in enumerate(load_eval_set(args.data)):
+    for n, (config, features, exits) in enumerate(load_eval_set(args.data, model_frame)):
         if args.configs is not None and n >= args.configs:
             break
         if n % args.every:

@@ -1,6 +1,6 @@
 """Reads the training set written by ``sss gen-data`` and serves batches.
 
-A data set is a folder with ``manifest.json`` (format version 1) and one
+A data set is a folder with ``manifest.json`` (format version 1 or 2, see FRAMES) and one
 ``shard-XXXXX/`` folder per shard holding
 
 * ``features.npy``   f32 [n, 23]: raw c1..c20 (scaled incident frame),
@@ -37,8 +37,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: Manifest / shard format version this reader understands.
-MANIFEST_VERSION = 1
+#: Manifest / shard format versions this reader understands, by the incident
+#: frame of features and exits (``sss gen-data --frame``): 2, the default, has
+#: x along the descriptor normal's part across z (c3 = 0); 1 the authors' frame
+#: of z alone (data/v2, models up to v6).
+FRAMES = {1: "authors", 2: "normal"}
+#: The version ``sss gen-data`` writes by default.
+MANIFEST_VERSION = 2
 #: Column names of features.npy, in order (manifest layout.features).
 FEATURE_NAMES = tuple(f"c{i}" for i in range(1, 21)) + ("albedo_eff", "g", "eta_feature")
 #: Column names of exits.npy (manifest statistics.train.exits.columns).
@@ -146,9 +151,9 @@ def read_manifest(root: str | Path) -> tuple[dict, str]:
     except json.JSONDecodeError as e:
         raise DataError(f"{path}: not valid JSON ({e})") from e
     version = manifest.get("version")
-    if version != MANIFEST_VERSION:
+    if version not in FRAMES:
         raise DataError(
-            f"{path}: manifest version {version!r}; this reader reads {MANIFEST_VERSION}"
+            f"{path}: manifest version {version!r}; this reader reads {sorted(FRAMES)}"
         )
     try:
         features = tuple(manifest["layout"]["features"])

@@ -359,6 +359,7 @@ def build_metadata(
             "init": run["init"],
             "train_samples": run["num_train"],
             "manifest_sha256": run["manifest_sha256"],
+            "frame": run["frame"],
             "last_train": (
                 metrics(train_rows[-1]) if train_rows else None
             ),

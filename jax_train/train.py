@@ -64,7 +64,10 @@ lower learning rate or larger batch. The source may also be an exported model
 folder (``models/``): its ONNX initializers are the feature, absorption and
 decoder parameters (the encoder, which the export drops, starts fresh). The
 source must have the same networks and data; its step and parameter hash are
-recorded in the run config.
+recorded in the run config. ``--init-other-data`` admits a source trained on
+another data set (e.g. the previous format's frame): its standardisation is
+folded into the first feature layer and the last decoder layer, so the run
+starts from the same map of raw features to raw exits.
 """
 
 from __future__ import annotations
@@ -174,6 +177,7 @@ class RunConfig(NamedTuple):
     num_train: int
     init: dict | None = None  # {"step", "params_sha256"} of the --init source
     batch_unit: str = "exit"  # one of BATCH_UNITS
+    frame: str = "authors"  # incident frame of the data, data.FRAMES (runs before it: authors)
 
     def to_json(self) -> dict:
         """JSON form (nested NamedTuples become objects)."""
@@ -188,6 +192,7 @@ class RunConfig(NamedTuple):
             "num_train": self.num_train,
             "init": self.init,
             "batch_unit": self.batch_unit,
+            "frame": self.frame,
         }
 
 
@@ -591,6 +596,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         )
     meta["run"].setdefault("objective", Objective()._asdict())  # runs before --objective: VAE
     meta["run"].setdefault("init", None)  # runs before --init
+    meta["run"].setdefault("frame", "authors")  # runs before format 2
     meta["run"].setdefault("batch_unit", "exit")  # runs before --batch-unit
     config = model_lib.ModelConfig.from_json(meta["run"]["model"])
     named = {k.removeprefix("params/"): v for k, v in arrays.items() if k.startswith("params/")}
@@ -611,31 +617,70 @@ def params_sha256(params: model_lib.Params) -> str:
     return digest.hexdigest()
 
 
+def restandardized(
+    params: model_lib.Params, old: data_lib.Standardization, new: data_lib.Standardization
+) -> model_lib.Params:
+    """The same map of raw features to raw exits under ``new`` standardisation.
+
+    With u = (f - m_new) / s_new the first feature layer's (f - m_old) / s_old @ W + b
+    is u @ (s_new / s_old * W) + ((m_new - m_old) / s_old) @ W + b; the decoder's
+    last layer is rescaled from old to new exit units the same way. The encoder,
+    which reads standardised exits, is left as it is (the energy objective does
+    not use it).
+    """
+    f64 = lambda x: np.asarray(x, np.float64)  # noqa: E731
+    first, *rest = params["feature_net"]
+    w, b = f64(first.weight), f64(first.bias)
+    scale = f64(new.feature_std) / f64(old.feature_std)
+    shift = (f64(new.feature_mean) - f64(old.feature_mean)) / f64(old.feature_std)
+    first = model_lib.Dense(jnp.asarray(scale[:, None] * w, jnp.float32), jnp.asarray(b + shift @ w, jnp.float32))
+    *hidden, last = params["decoder"]
+    w, b = f64(last.weight), f64(last.bias)
+    ratio = f64(old.exit_std) / f64(new.exit_std)
+    offset = (f64(old.exit_mean) - f64(new.exit_mean)) / f64(new.exit_std)
+    last = model_lib.Dense(jnp.asarray(w * ratio, jnp.float32), jnp.asarray(b * ratio + offset, jnp.float32))
+    return {**params, "feature_net": (first, *rest), "decoder": (*hidden, last)}
+
+
 def init_source(
-    path: Path, model: model_lib.ModelConfig, manifest_sha256: str, seed: int
+    path: Path,
+    model: model_lib.ModelConfig,
+    manifest_sha256: str,
+    seed: int,
+    other_data: data_lib.Standardization | None = None,
 ) -> tuple[model_lib.Params, dict]:
     """Parameters of an ``--init`` checkpoint or exported model folder, and their
     record for RunConfig.init.
 
     An exported model has no encoder; it is initialised from ``seed``.
+    ``other_data``, this run's standardisation, admits a source trained on
+    other data and re-standardises it (:func:`restandardized`).
 
     Raises:
-      ValueError: other networks or other data than this run's.
+      ValueError: other networks, or other data without ``other_data``.
     """
     if path.is_dir():
         from jax_train import export as export_lib  # export imports this module
 
-        meta, params, _ = export_lib.load_exported(path)
+        meta, params, source_stats = export_lib.load_exported(path)
         params = {**params, "encoder": model_lib.init_params(seed, model)["encoder"]}
         kind, step, source = "model", meta["training"]["steps"], {**meta["training"], "model": meta["model"]}
     else:
         ckpt = load_checkpoint(path)
         kind, step, params, source = "checkpoint", ckpt.step, ckpt.params, ckpt.meta["run"]
+        source_stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
     if model_lib.ModelConfig.from_json(source["model"]).layer_sizes() != model.layer_sizes():
         raise ValueError(f"{path}: --init {kind} has other networks ({source['model']})")
+    record = {"step": step, "params_sha256": params_sha256(params)}
     if source["manifest_sha256"] != manifest_sha256:
-        raise ValueError(f"{path}: --init {kind} was trained on other data (manifest hash differs)")
-    return params, {"step": step, "params_sha256": params_sha256(params)}
+        if other_data is None:
+            raise ValueError(
+                f"{path}: --init {kind} was trained on other data (manifest hash differs; "
+                "--init-other-data re-standardises it)"
+            )
+        params = restandardized(params, source_stats, other_data)
+        record["manifest_sha256"] = source["manifest_sha256"]
+    return params, record
 
 
 def restore_state(ckpt: Checkpoint, optimizer: optax.GradientTransformation) -> TrainState:
@@ -743,6 +788,7 @@ class TrainOptions(NamedTuple):
     seed: int = 0
     resume: bool = False
     init: Path | None = None
+    init_other_data: bool = False
     schedule: Schedule = Schedule()
     weights: LossWeights = LossWeights()
     objective: Objective = Objective()
@@ -781,7 +827,11 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         raise data_lib.DataError(f"{opts.data}: the training split is empty (an evaluation set?)")
     stats = dataset.standardization
     init_params, init = (
-        init_source(opts.init, opts.model, dataset.manifest_sha256, opts.seed) if opts.init else (None, None)
+        init_source(
+            opts.init, opts.model, dataset.manifest_sha256, opts.seed, stats if opts.init_other_data else None
+        )
+        if opts.init
+        else (None, None)
     )
     run = RunConfig(
         batch=opts.batch,
@@ -794,6 +844,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         num_train=dataset.train.size,
         init=init,
         batch_unit=opts.batch_unit,
+        frame=data_lib.FRAMES[dataset.manifest["version"]],
     )
     optimizer = make_optimizer(opts.schedule)
     lr_at = jax.jit(learning_rate_schedule(opts.schedule))
@@ -979,6 +1030,12 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         "(fresh optimiser, step 0; same networks and data)",
     )
     p.add_argument(
+        "--init-other-data",
+        action="store_true",
+        help="admit an --init source trained on another data set: its standardisation "
+        "is folded into the first and last layers (the same map of raw features to exits)",
+    )
+    p.add_argument(
         "--checkpoint-minutes",
         type=float,
         default=5.0,
@@ -1052,6 +1109,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         seed=a.seed,
         resume=a.resume,
         init=a.init,
+        init_other_data=a.init_other_data,
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         objective=Objective(a.objective, a.exit_samples),

@@ -10,7 +10,7 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use crate::descriptor::fit::{fit, FitOptions, PointCloud};
-use crate::descriptor::{frame_from_z, Cubic};
+use crate::descriptor::{incident_frame, Cubic};
 use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
 use crate::geometry::{Bvh, SurfaceSampler, TriangleMesh};
@@ -293,7 +293,7 @@ impl Prepared {
                     return Ok(None);
                 }
                 let refracted = enter(d, n_poly, config.eta)?;
-                let world_from_local = frame_from_z(refracted);
+                let world_from_local = incident_frame(refracted, n_poly);
                 Ok(Some(Entry {
                     world_point: x,
                     start: DVec3::Z * 1e-9,
@@ -534,7 +534,7 @@ impl Prepared {
         if d.dot(n) >= 0.0 {
             return Ok(None);
         }
-        let frame = frame_from_z(enter(d, n, config.eta)?);
+        let frame = incident_frame(enter(d, n, config.eta)?, n);
         Ok(Some(ModelEntry {
             point: x,
             frame,

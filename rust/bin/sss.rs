@@ -533,6 +533,10 @@ struct GenDataArgs {
     /// Write an evaluation set: all instances held out, evaluation meshes allowed.
     #[arg(long)]
     evaluation: bool,
+    /// Incident frame of features and exits: normal (format 2) or the authors'
+    /// frame of z alone (format 1, the frame of data/v2 and models up to v6).
+    #[arg(long, value_enum, default_value_t = sss::dataset::Frame::Normal)]
+    frame: sss::dataset::Frame,
 }
 
 fn gen_data(args: &GenDataArgs) -> Result<()> {
@@ -542,6 +546,7 @@ fn gen_data(args: &GenDataArgs) -> Result<()> {
     params.configs_per_instance = args.configs_per_instance;
     params.shard_configs = args.shard_configs;
     params.evaluation = args.evaluation;
+    params.frame = args.frame;
     if let Some(dir) = &args.meshes {
         sss::dataset::add_mesh_dir(&mut params, dir)?;
         for reason in &params.skipped_meshes {

@@ -25,7 +25,7 @@ use rand::Rng;
 use rayon::prelude::*;
 
 use crate::descriptor::fit::{fit, FitOptions, PointCloud};
-use crate::descriptor::frame_from_z;
+use crate::descriptor::{frame_from_z, incident_frame};
 use crate::error::{Error, Result};
 use crate::geometry::{SurfaceSampler, TriangleMesh};
 use crate::medium::{mad, reduced_albedo_from_effective, Medium};
@@ -35,8 +35,41 @@ use crate::volpath::{trace_path, PathOutcome, PolyBoundary, WalkMedium};
 
 pub use shard::{write_manifest, ShardStats};
 
-/// Format version of shards and manifest.
-pub const VERSION: u32 = 1;
+/// The incident frame that features and exits are written in; the format
+/// version of shards and manifest says which.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Frame {
+    /// [`incident_frame`]: x along the descriptor normal's part across z (format 2).
+    Normal,
+    /// The frame of z alone, as the authors build it (format 1: data/v2's).
+    Authors,
+}
+
+impl Frame {
+    /// Format version of shards and manifest written in this frame.
+    pub fn version(self) -> u32 {
+        match self {
+            Frame::Normal => 2,
+            Frame::Authors => 1,
+        }
+    }
+
+    /// World from local for the refracted direction `z` and the descriptor's normal `n`.
+    fn world_from_local(self, z: DVec3, n: DVec3) -> DMat3 {
+        match self {
+            Frame::Normal => incident_frame(z, n),
+            Frame::Authors => frame_from_z(z),
+        }
+    }
+
+    /// What manifest.json says the coefficients are.
+    pub(crate) fn features_note(self) -> &'static str {
+        match self {
+            Frame::Normal => "c1..c20 of P in the scaled incident frame (z = refracted direction, x along the normal's part across z, so c3 = 0 and c2 >= 0), alpha_eff', g, 2 (eta - 1.25); raw, standardise with statistics.train",
+            Frame::Authors => "c1..c20 of P in the scaled incident frame (z = refracted direction), alpha_eff', g, 2 (eta - 1.25); raw, standardise with statistics.train",
+        }
+    }
+}
 
 /// Feature columns, in REFERENCE.md's layout: the 20 coefficients of P in the
 /// scaled incident frame, alpha_eff', g and 2 (eta - 1.25). Coefficients,
@@ -118,6 +151,8 @@ pub struct GenParams {
     pub meshes: Vec<TrainingMesh>,
     /// User meshes that were skipped, with the reason.
     pub skipped_meshes: Vec<String>,
+    /// The incident frame of features and exits.
+    pub frame: Frame,
 }
 
 impl GenParams {
@@ -134,6 +169,7 @@ impl GenParams {
             evaluation: false,
             meshes: Vec::new(),
             skipped_meshes: Vec::new(),
+            frame: Frame::Normal,
         }
     }
 
@@ -267,7 +303,7 @@ fn generate_instance(params: &GenParams, instance: usize) -> Result<Rows> {
             continue;
         };
         let d = -cosine_direction(n, [rng.random(), rng.random()]);
-        let world_from_local = frame_from_z(enter(d, n, eta)?);
+        let world_from_local = params.frame.world_from_local(enter(d, n, eta)?, n);
         let poly = world.rotated(world_from_local);
         // sigma_n = 2 MAD / sigma_t' (Eq. 16) fixes sigma_t' and so sigma_t.
         let reduced = reduced_albedo_from_effective(albedo_eff);
@@ -392,11 +428,11 @@ pub fn generate(params: &GenParams, out: &Path) -> Result<Vec<ShardStats>> {
         for part in parts {
             rows.append(part);
         }
-        shard::write_shard(&out.join(shard_name(s)), &rows)?;
+        shard::write_shard(&out.join(shard_name(s)), &rows, params.frame.version())?;
     }
     bar.finish_and_clear();
     let stats = (0..shards)
-        .map(|s| ShardStats::read(&out.join(shard_name(s))))
+        .map(|s| ShardStats::read(&out.join(shard_name(s)), params.frame.version()))
         .collect::<Result<Vec<_>>>()?;
     write_manifest(out, params, &stats)?;
     if !todo.is_empty() {

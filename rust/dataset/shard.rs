@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{GenParams, Rows, CONFIG_COLUMNS, FEATURES, VERSION};
+use super::{GenParams, Rows, CONFIG_COLUMNS, FEATURES};
 use crate::error::{Error, Result};
 use crate::io::write_atomically;
 
@@ -80,9 +80,9 @@ pub struct ShardStats {
 }
 
 impl ShardStats {
-    fn of(rows: &Rows) -> Self {
+    fn of(rows: &Rows, version: u32) -> Self {
         let mut stats = ShardStats {
-            version: VERSION,
+            version,
             samples: rows.samples(),
             configs: rows.configs.len() / CONFIG_COLUMNS.len(),
             skipped_configs: rows.skipped_configs,
@@ -107,14 +107,15 @@ impl ShardStats {
         stats
     }
 
-    pub fn read(dir: &Path) -> Result<Self> {
+    /// The shard's stats, refused unless written in format `version`.
+    pub fn read(dir: &Path, version: u32) -> Result<Self> {
         let path = dir.join("stats.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let stats: ShardStats = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
-        if stats.version != VERSION {
+        if stats.version != version {
             return Err(Error::parse(
                 &path,
-                format!("shard version {} (this build writes {VERSION})", stats.version),
+                format!("shard version {} (this run writes {version})", stats.version),
             ));
         }
         Ok(stats)
@@ -133,7 +134,7 @@ fn shape_error(e: ndarray::ShapeError) -> Error {
 }
 
 /// Writes one shard directory atomically: files go to `.name.tmp`, which is renamed.
-pub fn write_shard(dir: &Path, rows: &Rows) -> Result<()> {
+pub fn write_shard(dir: &Path, rows: &Rows, version: u32) -> Result<()> {
     let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("shard");
     let tmp = dir.with_file_name(format!(".{name}.tmp"));
     let _ = std::fs::remove_dir_all(&tmp);
@@ -161,7 +162,7 @@ pub fn write_shard(dir: &Path, rows: &Rows) -> Result<()> {
     let instances = tmp.join("instances.tsv");
     std::fs::write(&instances, rows.instances.join("\n") + "\n").map_err(|e| Error::io(&instances, e))?;
     let stats = tmp.join("stats.json");
-    let json = serde_json::to_string_pretty(&ShardStats::of(rows)).expect("stats serialise");
+    let json = serde_json::to_string_pretty(&ShardStats::of(rows, version)).expect("stats serialise");
     std::fs::write(&stats, json).map_err(|e| Error::io(&stats, e))?;
     std::fs::rename(&tmp, dir).map_err(|e| Error::io(dir, e))
 }
@@ -191,7 +192,7 @@ pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> 
     }
     let sum = |f: fn(&ShardStats) -> usize| shards.iter().map(f).sum::<usize>();
     let manifest = serde_json::json!({
-        "version": VERSION,
+        "version": params.frame.version(),
         "generator": "sss gen-data",
         "seed": params.seed,
         "parameters": {
@@ -211,7 +212,7 @@ pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> 
         },
         "layout": {
             "features": FEATURES,
-            "features_note": "c1..c20 of P in the scaled incident frame (z = refracted direction), alpha_eff', g, 2 (eta - 1.25); raw, standardise with statistics.train",
+            "features_note": params.frame.features_note(),
             "exits": "exit position in the scaled incident frame (units of sigma_n), f32 [n, 3]",
             "absorption": "absorbed / (absorbed + exited) over the absorption paths of the sample's config, f32 [n]",
             "config_index": "global config index of each sample, i64 [n]; its row in configs.npy has the same 'config'",

@@ -12,5 +12,5 @@ pub mod project;
 
 pub use fit::{fit, Fit, FitOptions, PointCloud};
 pub use poly::{Cubic, FrameChange, N_COEFFS};
-pub use precompute::{frame_from_z, PrecomputeStats, VertexDescriptors};
+pub use precompute::{frame_from_z, incident_frame, PrecomputeStats, VertexDescriptors};
 pub use project::{project, project_local};

@@ -86,10 +86,12 @@ impl VertexDescriptors {
         Cubic(c)
     }
 
-    /// The interpolated fit in the frame whose axes (columns of `world_from_local`,
-    /// orthonormal) are given in world space, e.g. z along the refracted direction.
-    pub fn in_frame(&self, mesh: &TriangleMesh, face: u32, barycentric: [f32; 2], world_from_local: DMat3) -> Cubic {
-        self.interpolate(mesh, face, barycentric).rotated(world_from_local)
+    /// The interpolated fit in its [`incident_frame`] for the refracted
+    /// direction `z` (world space): the frame (world from local) and the fit in it.
+    pub fn in_incident_frame(&self, mesh: &TriangleMesh, face: u32, barycentric: [f32; 2], z: DVec3) -> (DMat3, Cubic) {
+        let world = self.interpolate(mesh, face, barycentric);
+        let frame = incident_frame(z, world.gradient(DVec3::ZERO));
+        (frame, world.rotated(frame))
     }
 
     /// Writes the coefficients as an n x 20 f32 .npy, atomically.
@@ -97,6 +99,21 @@ impl VertexDescriptors {
         let data = self.coeffs.iter().flatten().copied().collect();
         crate::io::write_npy_f32(path, self.coeffs.len(), N_COEFFS, data)
     }
+}
+
+/// The incident frame of a descriptor, columns (x, y, z) in world space: z the
+/// refracted direction (unit), x along the part of the descriptor's normal
+/// `n` (grad P(0), world space) across z, y = z x x. In it c3 = 0 and c2 >= 0.
+/// The authors build the frame from z alone, which leaves its rotation about
+/// z arbitrary: the networks would have to learn that rotation from data.
+/// Where n is along z (normal incidence) the frame of z alone is used.
+pub fn incident_frame(z: DVec3, n: DVec3) -> DMat3 {
+    let across = n - z * n.dot(z);
+    if across.length_squared() <= 1e-18 * n.length_squared() {
+        return frame_from_z(z);
+    }
+    let x = across.normalize();
+    DMat3::from_cols(x, z.cross(x), z)
 }
 
 /// An orthonormal frame with the given unit z-axis (Duff et al. 2017), columns (s, t, z).
@@ -128,6 +145,31 @@ mod tests {
         }
     }
 
+    /// The incident frame is orthonormal and right-handed with the given z, and
+    /// in it the descriptor's normal has no y part and a non-negative x part
+    /// (c3 = 0, c2 >= 0); along z it falls back to the frame of z alone.
+    #[test]
+    fn incident_frame_fixes_the_azimuth_by_the_normal() {
+        let n = DVec3::new(0.2, -0.7, 0.6);
+        for z in [-DVec3::Z, DVec3::new(0.3, -0.4, -0.5).normalize(), DVec3::X] {
+            let f = incident_frame(z, n);
+            assert!((f.transpose() * f - DMat3::IDENTITY)
+                .abs()
+                .to_cols_array()
+                .iter()
+                .all(|&e| e < 1e-12));
+            assert!((f.z_axis - z).length() < 1e-12 && f.determinant() > 0.0);
+            let local = f.transpose() * n;
+            assert!(local.y.abs() < 1e-12 && local.x > 0.0, "{local}");
+            let mut c: [f64; N_COEFFS] = std::array::from_fn(|k| 0.1 * (k as f64).sin());
+            (c[0], c[1], c[2], c[3]) = (0.0, n.x, n.y, n.z);
+            let local = Cubic(c).rotated(f);
+            assert!(local.0[2].abs() < 1e-12 && local.0[1] > 0.0, "{:?}", local.0);
+        }
+        let z = DVec3::new(0.0, 0.6, -0.8);
+        assert_eq!(incident_frame(z, 3.0 * z), frame_from_z(z));
+    }
+
     /// On a sphere, the fit in a frame whose z is the inward normal (normal
     /// incidence) has grad P(0) = -z: the rotation carries the descriptor along.
     #[test]
@@ -138,7 +180,8 @@ mod tests {
         for face in [0u32, 17, 300] {
             let [a, b, c] = mesh.triangle(face as usize);
             let x = ((a + b + c) / 3.0).as_dvec3();
-            let local = d.in_frame(&mesh, face, [1.0 / 3.0; 2], frame_from_z(-x.normalize()));
+            let (frame, local) = d.in_incident_frame(&mesh, face, [1.0 / 3.0; 2], -x.normalize());
+            assert!((frame.z_axis + x.normalize()).length() < 1e-12);
             let g = local.gradient(DVec3::ZERO);
             assert!((g.normalize() - -DVec3::Z).length() < 0.02, "{g}");
             assert_eq!(local.0[0], 0.0);

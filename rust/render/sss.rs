@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
 use crate::dataset::FEATURES;
-use crate::descriptor::{frame_from_z, project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
+use crate::descriptor::{project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
@@ -305,9 +305,8 @@ impl Subsurface {
     /// interpolated descriptor in it, for a query of a descriptor method.
     fn local_polynomial(&self, q: &Query) -> (DMat3, Cubic) {
         let (object, channel) = self.channel(q);
-        let frame = frame_from_z(q.direction.as_dvec3().normalize());
         let descriptors = channel.descriptors.as_ref().expect("descriptor methods precompute");
-        (frame, descriptors.in_frame(&object.mesh, q.face, q.barycentric, frame))
+        descriptors.in_incident_frame(&object.mesh, q.face, q.barycentric, q.direction.as_dvec3().normalize())
     }
 
     /// The exit point and its normal for `local`, a point in the scaled

@@ -60,7 +60,10 @@ def test_standardization_is_the_training_split_statistics(gen_data):
     train = ds.manifest["statistics"]["train"]
     np.testing.assert_array_equal(stats.feature_mean, np.float32(train["features"]["mean"]))
     assert train["features"]["std"][0] == 0 and stats.feature_std[0] == 1  # c1 is always 0
-    np.testing.assert_array_equal(stats.feature_std[1:], np.float32(train["features"]["std"][1:]))
+    # c3 is 0 too in the normal-aligned frame (up to rounding of the rotation)
+    assert ds.manifest["version"] == 2 and train["features"]["std"][2] < 1e-12 and stats.feature_std[2] == 1
+    np.testing.assert_array_equal(stats.feature_std[3:], np.float32(train["features"]["std"][3:]))
+    np.testing.assert_array_equal(stats.feature_std[1], np.float32(train["features"]["std"][1]))
     np.testing.assert_array_equal(stats.exit_std, np.float32(train["exits"]["std"]))
     # The manifest's statistics are those of the training rows, not of all rows.
     np.testing.assert_allclose(
@@ -138,8 +141,8 @@ def test_fixed_batches_cover_the_split(synth):
 
 
 def test_wrong_version_is_refused(synth):
-    edit_manifest(synth, lambda m: m.update(version=2))
-    with pytest.raises(data_lib.DataError, match="manifest version 2; this reader reads 1"):
+    edit_manifest(synth, lambda m: m.update(version=3))
+    with pytest.raises(data_lib.DataError, match=r"manifest version 3; this reader reads \[1, 2\]"):
         data_lib.load_dataset(synth)
 
 
@@ -295,3 +298,52 @@ def test_missing_or_malformed_instances_name_the_file(gen_data, tmp_path):
     (root / "shard-00001" / "instances.tsv").unlink()
     with pytest.raises(data_lib.DataError, match=r"shard-00001/instances.tsv: cannot read"):
         data_lib.training_instances(root)
+
+
+def _eval_set(sss_bin, out: Path, frame: str) -> Path:
+    subprocess.run(
+        [str(sss_bin), "gen-data", "--evaluation", "--configs", "32", "--seed", "5", "--exits", "32",
+         "--absorption-paths", "32", "--configs-per-instance", "8", "--shard-configs", "32",
+         "--threads", "2", "--frame", frame, "--out", str(out)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    return out
+
+
+def test_the_frames_differ_by_a_rotation_about_z(sss_bin, tmp_path):
+    """Both frames of the same configs: z-only terms agree, the normal frame has c3 = 0,
+    c2 >= 0 and the same tangential gradient length, and exits lie on P = 0 in each;
+    bench/model_quality.py refuses the authors' frame for a normal-frame model."""
+    normal = _eval_set(sss_bin, tmp_path / "normal", "normal")
+    authors = _eval_set(sss_bin, tmp_path / "authors", "authors")
+    sets = {}
+    for root, version in ((normal, 2), (authors, 1)):
+        assert data_lib.read_manifest(root)[0]["version"] == version
+        shard = root / "shard-00000"
+        features, exits = np.load(shard / "features.npy"), np.load(shard / "exits.npy")
+        index = np.load(shard / "config_index.npy")
+        first = np.searchsorted(index, np.unique(index))
+        sets[version] = (features, exits, first)
+        # Exits lie on the cubic's zero set (the tracer's roots, stored in f32).
+        x, y, z = (exits[:, k].astype(np.float64) for k in range(3))
+        c = features[:, :20].astype(np.float64)
+        monomials = np.stack([np.ones_like(x), x, y, z, x * x, x * y, x * z, y * y, y * z, z * z, x**3, x * x * y,
+                              x * x * z, x * y * y, x * y * z, x * z * z, y**3, y * y * z, y * z * z, z**3], 1)  # fmt: skip
+        assert np.max(np.abs(np.sum(monomials * c, 1))) < 1e-3
+    fn, _, first_n = sets[2]
+    fa, _, first_a = sets[1]
+    cn, ca = fn[first_n], fa[first_a]
+    assert len(cn) == len(ca) == 32
+    np.testing.assert_array_equal(cn[:, 20:], ca[:, 20:])  # material
+    for k in (0, 3, 9, 19):  # 1, z, z^2, z^3: unchanged by a rotation about z
+        np.testing.assert_allclose(cn[:, k], ca[:, k], rtol=0, atol=1e-5)
+    assert np.max(np.abs(cn[:, 2])) < 1e-6 and np.min(cn[:, 1]) > 0
+    np.testing.assert_allclose(cn[:, 1], np.hypot(ca[:, 1], ca[:, 2]), rtol=0, atol=1e-5)
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    import model_quality
+
+    assert len(list(model_quality.load_eval_set(normal, "normal"))) == 32
+    assert len(list(model_quality.load_eval_set(authors, "authors"))) == 32
+    with pytest.raises(SystemExit, match="authors frame; the model reads the normal frame"):
+        next(model_quality.load_eval_set(authors, "normal"))

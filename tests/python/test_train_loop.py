@@ -269,6 +269,26 @@ def test_init_starts_a_new_run_from_another_runs_parameters(small, sphere, tmp_p
         train_lib.train(options(small, tmp_path / "narrow", 1, batch=64, init=path, model=narrow))
     with pytest.raises(ValueError, match="other data"):
         train_lib.train(options(sphere[1], tmp_path / "other", 1, batch=64, init=path))
+    # --init-other-data admits it, re-standardised: the same raw map to ~1e-5.
+    folded, _ = train_lib.train(
+        options(sphere[1], tmp_path / "other", 1, batch=64, init=path, init_other_data=True, schedule=tiny)
+    )
+    old_stats = data_lib.load_dataset(small).standardization
+    new_stats = data_lib.load_dataset(sphere[1]).standardization
+    assert not np.allclose(old_stats.exit_std, new_stats.exit_std)
+    rng = np.random.default_rng(3)
+    raw = jnp.asarray(rng.normal(size=(256, 23)) * old_stats.feature_std + old_stats.feature_mean, jnp.float32)
+    z = jnp.asarray(rng.normal(size=(256, 4)), jnp.float32)
+
+    def raw_map(params, stats):
+        latent = model_lib.feature_net(params, train_lib.standardize(raw, stats.feature_mean, stats.feature_std))
+        exits = model_lib.decoder(params, latent, z) * stats.exit_std + stats.exit_mean
+        return latent, model_lib.absorption_net(params, latent), exits
+
+    for a, b in zip(raw_map(first.params, old_stats), raw_map(folded.params, new_stats), strict=True):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=0, atol=2e-5)
+    init = train_lib.load_checkpoint(tmp_path / "other" / "checkpoint.npz").meta["run"]["init"]
+    assert init["manifest_sha256"] == data_lib.load_dataset(small).manifest_sha256
     # Surface steps have no parameters: a run with them starts from a run without.
     stepped = model_lib.ModelConfig(surface_steps=2)
     state, _ = train_lib.train(options(small, tmp_path / "stepped", 1, batch=64, init=path, model=stepped, schedule=tiny))
