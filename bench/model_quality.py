@@ -117,7 +117,8 @@ def surface_stepper(steps: int):
 
 def onnx_sampler(model: Path, steps: int | None):
     """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs
-    and ``steps`` surface steps (None: those that model.json prescribes)."""
+    and ``steps`` surface steps (None: those that model.json prescribes); with the latent
+    size and the model's incident frame (data.FRAMES)."""
     meta = json.loads((model / "model.json").read_text())
     on_surface = surface_stepper(meta.get("surface", {}).get("steps", 0) if steps is None else steps)
     options = ort.SessionOptions()
@@ -130,7 +131,7 @@ def onnx_sampler(model: Path, steps: int | None):
         exits = decoder.run(["exit"], {"latent": np.repeat(latent, len(z), 0), "z": z})[0]
         return on_surface(features, exits), float(absorption[0, 0])
 
-    return sample, meta["latent_z"]
+    return sample, meta["latent_z"], meta["training"].get("frame", "authors")
 
 
 def checkpoint_sampler(path: Path, steps: int | None):
@@ -142,7 +143,8 @@ def checkpoint_sampler(path: Path, steps: int | None):
     ckpt = train_lib.load_checkpoint(path)
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
-    return params_sampler(ckpt.params, stats, config.surface_steps if steps is None else steps), config.latent_dim
+    sample = params_sampler(ckpt.params, stats, config.surface_steps if steps is None else steps)
+    return sample, config.latent_dim, ckpt.meta["run"]["frame"]
 
 
 @functools.cache
@@ -280,13 +282,9 @@ def main() -> None:
         parser.error("--every must be at least 1")
 
     if args.checkpoint:
-        sample, latent_z = checkpoint_sampler(args.checkpoint, args.surface_steps)
-        from jax_train import train as train_lib
-
-        model_frame = train_lib.load_checkpoint(args.checkpoint).meta["run"]["frame"]
+        sample, latent_z, model_frame = checkpoint_sampler(args.checkpoint, args.surface_steps)
     else:
-        sample, latent_z = onnx_sampler(args.model, args.surface_steps)
-        model_frame = json.loads((args.model / "model.json").read_text())["training"].get("frame", "authors")
+        sample, latent_z, model_frame = onnx_sampler(args.model, args.surface_steps)
     rng = np.random.default_rng(args.seed)
     trained_on = data_lib.training_instances(args.training_data) if args.training_data else None
 

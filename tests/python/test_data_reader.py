@@ -8,12 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from jax_train import data as data_lib  # noqa: E402
+from jax_train import model as model_lib  # noqa: E402
 from jax_train import synthetic  # noqa: E402
 
 
@@ -325,11 +327,9 @@ def test_the_frames_differ_by_a_rotation_about_z(sss_bin, tmp_path):
         first = np.searchsorted(index, np.unique(index))
         sets[version] = (features, exits, first)
         # Exits lie on the cubic's zero set (the tracer's roots, stored in f32).
-        x, y, z = (exits[:, k].astype(np.float64) for k in range(3))
-        c = features[:, :20].astype(np.float64)
-        monomials = np.stack([np.ones_like(x), x, y, z, x * x, x * y, x * z, y * y, y * z, z * z, x**3, x * x * y,
-                              x * x * z, x * y * y, x * y * z, x * z * z, y**3, y * y * z, y * z * z, z**3], 1)  # fmt: skip
-        assert np.max(np.abs(np.sum(monomials * c, 1))) < 1e-3
+        with jax.enable_x64(True):
+            p, _ = model_lib.cubic(features[:, :20].astype(np.float64), exits.astype(np.float64))
+        assert np.max(np.abs(np.asarray(p))) < 1e-3
     fn, _, first_n = sets[2]
     fa, _, first_a = sets[1]
     cn, ca = fn[first_n], fa[first_a]
