@@ -61,10 +61,11 @@ class Config(NamedTuple):
     noise_floor: float  # energy distance between the trained and held-out exits
 
 
-def load_configs(data: Path, limit: int) -> list[Config]:
-    """The first `limit` configs that have 2 x SAMPLES tracer exits, with their (fixed) noise floors."""
+def load_configs(data: Path, limit: int, frame: str) -> list[Config]:
+    """The first `limit` configs that have 2 x SAMPLES tracer exits, with their (fixed) noise
+    floors; refused where their incident frame is not the checkpoint's (``frame``)."""
     configs = []
-    for n, (config, features, exits) in enumerate(load_eval_set(data)):
+    for n, (config, features, exits) in enumerate(load_eval_set(data, frame)):
         if n >= limit:
             break
         halves = tracer_halves(exits)
@@ -159,7 +160,7 @@ def main() -> None:
     ckpt = train_lib.load_checkpoint(args.checkpoint)
     run = ckpt.meta["run"]
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
-    configs = load_configs(args.data, args.configs)
+    configs = load_configs(args.data, args.configs, run["frame"])
     model = model_lib.ModelConfig.from_json(run["model"])
     params = ckpt.params
     if args.widen:
