@@ -63,7 +63,8 @@ class Config(NamedTuple):
 
 def load_configs(data: Path, limit: int, frame: str) -> list[Config]:
     """The first `limit` configs that have 2 x SAMPLES tracer exits, with their (fixed) noise
-    floors; refused where their incident frame is not the checkpoint's (``frame``)."""
+    floors; refused where a checkpoint trained in ``frame`` cannot read their incident frame
+    (``load_eval_set``)."""
     configs = []
     for n, (config, features, exits) in enumerate(load_eval_set(data, frame)):
         if n >= limit:
