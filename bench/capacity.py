@@ -163,7 +163,7 @@ def main() -> None:
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
     configs = load_configs(args.data, args.configs, run["frame"])
     model = model_lib.ModelConfig.from_json(run["model"])
-    params = ckpt.params
+    params = ckpt.model_params
     if args.widen:
         params, model = model_lib.widen(params, model, args.widen, seed=args.seed)
     # Without --decay-steps the learning rate is constant: the first decay comes after the last step.

@@ -12,13 +12,17 @@ mean absolute error against the config's 1024-path estimate.
 
     python bench/model_quality.py --model models --data data/eval-v1 [--out bench/results/model_quality.json]
     python bench/model_quality.py --checkpoint data/runs/v2/checkpoint.npz --data data/eval-v1 --configs 80
+    python bench/model_quality.py --model models --data data/eval-v2 --start 240
     python bench/model_quality.py --data data/seen-v2 --training-data data/v2 --plot-worst worst.png
 
 `--plot PNG` draws tracer and model exits of the first configs of each material
 bucket, seen along the incident frame's z (the refracted direction);
 `--plot-worst PNG` the configs farthest from the tracer, along all three axes.
-`--checkpoint` samples a training checkpoint in JAX instead (the exported
-graphs compute the same to ~1e-6): for comparing runs before exporting one.
+`--start N` skips the first N configs: where models were chosen on the first
+240, the rest of the set confirms the choice without having steered it.
+`--checkpoint` samples a training checkpoint (its moving average, where the
+run kept one) in JAX instead (the exported graphs compute the same to
+~1e-6): for comparing runs before exporting one.
 `--surface-steps K` applies K surface steps instead of the model's (what
 `export.py --surface-steps K` would ship). `--training-data DATA` (the
 model's training set) adds buckets by whether a config's shape instance was
@@ -143,7 +147,7 @@ def checkpoint_sampler(path: Path, steps: int | None):
     ckpt = train_lib.load_checkpoint(path)
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
     stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
-    sample = params_sampler(ckpt.params, stats, config.surface_steps if steps is None else steps)
+    sample = params_sampler(ckpt.model_params, stats, config.surface_steps if steps is None else steps)
     return sample, config.latent_dim, ckpt.meta["run"]["frame"]
 
 
@@ -266,6 +270,8 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, default=None, help="a training checkpoint instead of --model")
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--configs", type=int, default=None, help="evaluate only the first N configs")
+    parser.add_argument("--start", type=int, default=0,
+                        help="skip the first N configs (a part of the set that no choice was made on)")
     parser.add_argument("--every", type=int, default=1, help="evaluate only every K-th config (0, K, 2K, ...)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--surface-steps", type=int, default=None,
@@ -280,6 +286,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.every < 1:
         parser.error("--every must be at least 1")
+    if args.start < 0:
+        parser.error("--start must not be negative")
 
     if args.checkpoint:
         sample, latent_z, model_frame = checkpoint_sampler(args.checkpoint, args.surface_steps)
@@ -292,7 +300,7 @@ def main() -> None:
     for n, (config, features, exits) in enumerate(load_eval_set(args.data, model_frame)):
         if args.configs is not None and n >= args.configs:
             break
-        if n % args.every:
+        if n < args.start or n % args.every:
             continue
         halves = tracer_halves(exits)
         if halves is None:

@@ -360,6 +360,7 @@ def build_metadata(
             "train_samples": run["num_train"],
             "manifest_sha256": run["manifest_sha256"],
             "frame": run["frame"],
+            "ema": run["ema"],  # the exported parameters are the run's moving average when not None
             "last_train": (
                 metrics(train_rows[-1]) if train_rows else None
             ),
@@ -601,7 +602,7 @@ def export(checkpoint: str | Path, out: str | Path, surface_steps: int | None = 
         raise ExportError(
             f"--surface-steps {surface_steps}: outside 0..{model_lib.MAX_SURFACE_STEPS} (the renderer's limit)"
         )
-    arrays = graph_params(ckpt.params, stats)
+    arrays = graph_params(ckpt.model_params, stats)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / f".export-tmp-{os.getpid()}"

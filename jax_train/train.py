@@ -68,6 +68,11 @@ recorded in the run config. ``--init-other-data`` admits a source trained on
 another data set (e.g. the previous format's frame): its standardisation is
 folded into the first feature layer and the last decoder layer, so the run
 starts from the same map of raw features to raw exits.
+
+``--ema DECAY`` keeps an exponential moving average of the parameters
+(Polyak averaging), which validation, export, ``bench/model_quality.py`` and
+a later ``--init`` read: the iterates of a noisy stage wander about a point
+that their average lies nearer (jax_train/README.md, "A moving average").
 """
 
 from __future__ import annotations
@@ -162,6 +167,12 @@ class TrainState(NamedTuple):
     opt_state: optax.OptState
     key: jax.Array  # typed PRNG key, split once per step
     step: int  # steps taken so far; also the data position (data.BatchOrder)
+    ema: model_lib.Params | None = None  # exponential moving average of params (--ema), else None
+
+    @property
+    def model_params(self) -> model_lib.Params:
+        """The parameters the run produces: its moving average where it keeps one."""
+        return self.params if self.ema is None else self.ema
 
 
 class RunConfig(NamedTuple):
@@ -178,6 +189,7 @@ class RunConfig(NamedTuple):
     init: dict | None = None  # {"step", "params_sha256"} of the --init source
     batch_unit: str = "exit"  # one of BATCH_UNITS
     frame: str = "authors"  # incident frame of the data, data.FRAMES (runs before it: authors)
+    ema: float | None = None  # decay of the parameters' moving average (--ema); None: none kept
 
     def to_json(self) -> dict:
         """JSON form (nested NamedTuples become objects)."""
@@ -193,6 +205,7 @@ class RunConfig(NamedTuple):
             "init": self.init,
             "batch_unit": self.batch_unit,
             "frame": self.frame,
+            "ema": self.ema,
         }
 
 
@@ -442,22 +455,25 @@ def make_train_step(
 
 
 def make_advance(
-    train_step: Callable,
+    train_step: Callable, ema_decay: float | None = None
 ) -> Callable[[TrainState, data_lib.Batch], tuple[TrainState, Metrics]]:
-    """Jitted ``advance(state, batch) -> (state, metrics)``: split the key, take a step.
+    """Jitted ``advance(state, batch) -> (state, metrics)``: split the key, take a
+    step, and move ``state.ema`` (if kept) by ``ema <- decay ema + (1 - decay) params``.
 
     ``state.step`` is a Python int and is incremented outside the jit.
     """
 
     @jax.jit
-    def _advance(params, opt_state, key, batch):
+    def _advance(params, opt_state, ema, key, batch):
         key, step_key = jax.random.split(key)
         params, opt_state, metrics = train_step(params, opt_state, batch, step_key)
-        return params, opt_state, key, metrics
+        if ema is not None:
+            ema = optax.incremental_update(params, ema, 1.0 - ema_decay)
+        return params, opt_state, ema, key, metrics
 
     def advance(state: TrainState, batch: data_lib.Batch) -> tuple[TrainState, Metrics]:
-        params, opt_state, key, metrics = _advance(state.params, state.opt_state, state.key, batch)
-        return TrainState(params, opt_state, key, state.step + 1), metrics
+        params, opt_state, ema, key, metrics = _advance(state.params, state.opt_state, state.ema, state.key, batch)
+        return TrainState(params, opt_state, key, state.step + 1, ema), metrics
 
     return advance
 
@@ -505,12 +521,12 @@ def make_evaluate(
 def initial_state(
     run: RunConfig, optimizer: optax.GradientTransformation, params: model_lib.Params | None = None
 ) -> TrainState:
-    """Step 0: ``params`` (fresh ones when None), a fresh optimiser state; all
-    randomness from ``run.seed``."""
+    """Step 0: ``params`` (fresh ones when None), a fresh optimiser state, the
+    moving average (``run.ema``) starting at ``params``; all randomness from ``run.seed``."""
     params = model_lib.init_params(run.seed, run.model) if params is None else params
     # jitted: op-by-op execution would compile each zeros_like separately.
     opt_state = jax.jit(optimizer.init)(params)
-    return TrainState(params, opt_state, jax.random.key(run.seed), 0)
+    return TrainState(params, opt_state, jax.random.key(run.seed), 0, None if run.ema is None else params)
 
 
 def validation_key(seed: int) -> jax.Array:
@@ -541,7 +557,8 @@ def save_checkpoint(
 ) -> None:
     """Atomically writes the full training state as an .npz.
 
-    Layout: ``params/<layer>.<weight|bias>`` arrays, ``opt_state/<i>`` leaves
+    Layout: ``params/<layer>.<weight|bias>`` arrays, ``ema/<layer>.<...>`` (the
+    moving average, if kept), ``opt_state/<i>`` leaves
     (in jax.tree_util order of the optimiser state), ``key`` (PRNG key data,
     uint32), ``step`` (int64 []) and ``meta`` (JSON: format version, run config,
     the manifest's ``statistics.train``, standardisation, log history).
@@ -549,6 +566,9 @@ def save_checkpoint(
     arrays: dict[str, np.ndarray] = {}
     for name, value in model_lib.named_arrays(state.params).items():
         arrays[f"params/{name}"] = value
+    if state.ema is not None:
+        for name, value in model_lib.named_arrays(state.ema).items():
+            arrays[f"ema/{name}"] = value
     for i, leaf in enumerate(jax.tree_util.tree_leaves(state.opt_state)):
         arrays[f"opt_state/{i:03d}"] = np.asarray(leaf)
     arrays["key"] = np.asarray(jax.random.key_data(state.key))
@@ -574,6 +594,12 @@ class Checkpoint(NamedTuple):
     key_data: np.ndarray  # uint32
     step: int
     meta: dict
+    ema: model_lib.Params | None = None
+
+    @property
+    def model_params(self) -> model_lib.Params:
+        """What export and evaluation use: the moving average where the run kept one."""
+        return self.params if self.ema is None else self.ema
 
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
@@ -598,14 +624,23 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     meta["run"].setdefault("init", None)  # runs before --init
     meta["run"].setdefault("frame", "authors")  # runs before format 2
     meta["run"].setdefault("batch_unit", "exit")  # runs before --batch-unit
+    meta["run"].setdefault("ema", None)  # runs before --ema
     config = model_lib.ModelConfig.from_json(meta["run"]["model"])
-    named = {k.removeprefix("params/"): v for k, v in arrays.items() if k.startswith("params/")}
-    try:
-        params = model_lib.from_named_arrays(named, config)
-    except ValueError as e:
-        raise ValueError(f"{path}: {e}") from e
+
+    def params_under(prefix: str) -> model_lib.Params | None:
+        named = {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
+        if not named:
+            return None
+        try:
+            return model_lib.from_named_arrays(named, config)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from e
+
+    params, ema = params_under("params/"), params_under("ema/")
+    if params is None or (ema is None) != (meta["run"]["ema"] is None):
+        raise ValueError(f"{path}: parameters or moving average missing (run config ema {meta['run']['ema']})")
     opt_leaves = [arrays[k] for k in sorted(k for k in arrays if k.startswith("opt_state/"))]
-    return Checkpoint(params, opt_leaves, arrays["key"], int(arrays["step"]), meta)
+    return Checkpoint(params, opt_leaves, arrays["key"], int(arrays["step"]), meta, ema)
 
 
 def params_sha256(params: model_lib.Params) -> str:
@@ -667,7 +702,7 @@ def init_source(
         kind, step, source = "model", meta["training"]["steps"], {**meta["training"], "model": meta["model"]}
     else:
         ckpt = load_checkpoint(path)
-        kind, step, params, source = "checkpoint", ckpt.step, ckpt.params, ckpt.meta["run"]
+        kind, step, params, source = "checkpoint", ckpt.step, ckpt.model_params, ckpt.meta["run"]
         source_stats = data_lib.Standardization.from_json(ckpt.meta["standardization"])
     if model_lib.ModelConfig.from_json(source["model"]).layer_sizes() != model.layer_sizes():
         raise ValueError(f"{path}: --init {kind} has other networks ({source['model']})")
@@ -694,7 +729,7 @@ def restore_state(ckpt: Checkpoint, optimizer: optax.GradientTransformation) -> 
     restored = [jnp.asarray(v, dtype=t.dtype) for v, t in zip(ckpt.opt_leaves, leaves)]
     opt_state = jax.tree_util.tree_unflatten(treedef, restored)
     return TrainState(
-        ckpt.params, opt_state, jax.random.wrap_key_data(jnp.asarray(ckpt.key_data)), ckpt.step
+        ckpt.params, opt_state, jax.random.wrap_key_data(jnp.asarray(ckpt.key_data)), ckpt.step, ckpt.ema
     )
 
 
@@ -789,6 +824,7 @@ class TrainOptions(NamedTuple):
     resume: bool = False
     init: Path | None = None
     init_other_data: bool = False
+    ema: float | None = None
     schedule: Schedule = Schedule()
     weights: LossWeights = LossWeights()
     objective: Objective = Objective()
@@ -845,6 +881,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         init=init,
         batch_unit=opts.batch_unit,
         frame=data_lib.FRAMES[dataset.manifest["version"]],
+        ema=opts.ema,
     )
     optimizer = make_optimizer(opts.schedule)
     lr_at = jax.jit(learning_rate_schedule(opts.schedule))
@@ -882,7 +919,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
     val_key = validation_key(opts.seed)
     steps = opts.model.surface_steps
-    advance = make_advance(make_train_step(optimizer, stats, opts.weights, opts.objective, steps))
+    advance = make_advance(make_train_step(optimizer, stats, opts.weights, opts.objective, steps), opts.ema)
     evaluate = make_evaluate(stats, opts.weights, opts.objective, steps)
 
     def checkpoint():
@@ -896,7 +933,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         if val_batches and not (
             history and history[-1]["split"] == "validation" and history[-1]["step"] == state.step
         ):
-            row = evaluate(state.params, val_batches, val_key)
+            row = evaluate(state.model_params, val_batches, val_key)
             history.append({"step": state.step, "split": "validation", **row})
             return row
         return None
@@ -1036,6 +1073,14 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         "is folded into the first and last layers (the same map of raw features to exits)",
     )
     p.add_argument(
+        "--ema",
+        type=float,
+        default=None,
+        metavar="DECAY",
+        help="keep a moving average of the parameters, ema <- DECAY ema + (1 - DECAY) params per step, "
+        "and validate, export and --init from it (e.g. 0.9998; default: none)",
+    )
+    p.add_argument(
         "--checkpoint-minutes",
         type=float,
         default=5.0,
@@ -1096,6 +1141,8 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
             p.error(f"--{name.replace('_', '-')} must be positive")
     if a.batch_unit == "config" and a.objective != "energy":
         p.error("--batch-unit config needs --objective energy (the VAE scores one exit at a time)")
+    if a.ema is not None and not 0 < a.ema < 1:
+        p.error("--ema must lie in (0, 1)")
     if a.exit_samples < 2:
         p.error("--exit-samples must be at least 2 (the energy score's spread term needs pairs)")
     if not 0 <= a.surface_steps <= model_lib.MAX_SURFACE_STEPS:
@@ -1110,6 +1157,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         resume=a.resume,
         init=a.init,
         init_other_data=a.init_other_data,
+        ema=a.ema,
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         objective=Objective(a.objective, a.exit_samples),

@@ -335,6 +335,21 @@ def test_cli_exports(trained, tmp_path, capsys):
     assert "cannot read checkpoint" in capsys.readouterr().err
 
 
+def test_a_run_with_a_moving_average_exports_the_average(trained, tmp_path):
+    opts = dict(steps=3, batch=64, ema=0.5, model=model_lib.ModelConfig(surface_steps=2), progress=False)
+    train_lib.train(train_lib.TrainOptions(data=trained["data"], out=tmp_path / "run", **opts))
+    ckpt = train_lib.load_checkpoint(tmp_path / "run" / "checkpoint.npz")
+    export_lib.export(tmp_path / "run" / "checkpoint.npz", tmp_path / "models")
+    meta, params, _ = export_lib.load_exported(tmp_path / "models")
+    assert meta["training"]["ema"] == 0.5
+    exported = [np.asarray(x) for net in ("feature_net", "absorption_net", "decoder") for x in jax.tree_util.tree_leaves(params[net])]
+    average, last = ([np.asarray(x) for net in ("feature_net", "absorption_net", "decoder") for x in jax.tree_util.tree_leaves(p[net])]
+                     for p in (ckpt.ema, ckpt.params))  # fmt: skip
+    for a, b in zip(exported, average, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, b) for a, b in zip(exported, last))
+
+
 def test_a_run_starts_from_an_exported_model(trained, tmp_path):
     # The ONNX initializers are the parameters: a run --init from the model folder starts
     # where the checkpoint ended (the encoder, which is not exported, starts fresh).

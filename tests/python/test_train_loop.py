@@ -160,16 +160,15 @@ def test_surface_steps_land_samples_on_the_polynomial(tmp_path):
 
 
 def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
-    return [np.asarray(x) for x in jax.tree_util.tree_leaves((state.params, state.opt_state))] + [
-        np.asarray(jax.random.key_data(state.key))
-    ]
+    trees = (state.params, state.opt_state, state.ema)
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(trees)] + [np.asarray(jax.random.key_data(state.key))]
 
 
-@pytest.mark.parametrize("unit", train_lib.BATCH_UNITS)
-def test_resume_is_bit_for_bit(small, tmp_path, unit):
+@pytest.mark.parametrize(("unit", "ema"), [("exit", None), ("config", None), ("exit", 0.9)])
+def test_resume_is_bit_for_bit(small, tmp_path, unit, ema):
     # 40 steps of batch 64 over 512 training rows (or 5 of the 64 training configs of
     # 8 exits): the break at step 13 is mid-epoch.
-    common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0)
+    common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0, ema=ema)
     if unit == "config":
         common.update(batch=5, batch_unit=unit, objective=train_lib.Objective("energy", 4))
     whole, whole_history = train_lib.train(options(small, tmp_path / "whole", 40, **common))
@@ -190,6 +189,35 @@ def test_resume_is_bit_for_bit(small, tmp_path, unit):
     restored = train_lib.restore_state(ckpt, train_lib.make_optimizer(train_lib.Schedule()))
     for a, b in zip(_leaves(whole), _leaves(restored), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_ema_is_the_moving_average_and_what_the_run_produces(small, tmp_path):
+    # Runs of 1, 2 and 3 steps with one seed give the iterates p1..p3 (runs are deterministic).
+    decay = 0.5
+    iterates = [model_lib.init_params(0, model_lib.ModelConfig())]
+    for steps in (1, 2, 3):
+        state, _ = train_lib.train(options(small, tmp_path / f"s{steps}", steps, batch=64, ema=decay))
+        iterates.append(state.params)
+    # ema_3 = d^3 p0 + d^2 (1 - d) p1 + d (1 - d) p2 + (1 - d) p3
+    shares = [decay**3, decay**2 * (1 - decay), decay * (1 - decay), 1 - decay]
+    want = jax.tree_util.tree_map(lambda *p: sum(w * x for w, x in zip(shares, p)), *iterates)
+    for a, b in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(state.ema), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-7)
+    assert state.model_params is state.ema
+    # The checkpoint keeps both; evaluation, export and --init read the average.
+    ckpt = train_lib.load_checkpoint(tmp_path / "s3" / "checkpoint.npz")
+    assert ckpt.meta["run"]["ema"] == decay
+    assert train_lib.params_sha256(ckpt.params) == train_lib.params_sha256(state.params)
+    assert train_lib.params_sha256(ckpt.model_params) == train_lib.params_sha256(state.ema)
+    train_lib.train(options(small, tmp_path / "next", 1, batch=64, init=tmp_path / "s3" / "checkpoint.npz"))
+    init = train_lib.load_checkpoint(tmp_path / "next" / "checkpoint.npz").meta["run"]["init"]
+    assert init["params_sha256"] == train_lib.params_sha256(state.ema)
+    # A run without the average cannot resume with one, and the flag is range-checked.
+    with pytest.raises(ValueError, match=r"ema: checkpoint 0\.5, now None"):
+        train_lib.train(options(small, tmp_path / "s3", 4, batch=64, resume=True))
+    for bad in ("0", "1", "1.5"):
+        with pytest.raises(SystemExit):
+            train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--ema", bad])
 
 
 def test_outputs_are_written_atomically(small, tmp_path):
