@@ -342,9 +342,10 @@ def test_a_run_with_a_moving_average_exports_the_average(trained, tmp_path):
     export_lib.export(tmp_path / "run" / "checkpoint.npz", tmp_path / "models")
     meta, params, _ = export_lib.load_exported(tmp_path / "models")
     assert meta["training"]["ema"] == 0.5
-    exported = [np.asarray(x) for net in ("feature_net", "absorption_net", "decoder") for x in jax.tree_util.tree_leaves(params[net])]
-    average, last = ([np.asarray(x) for net in ("feature_net", "absorption_net", "decoder") for x in jax.tree_util.tree_leaves(p[net])]
-                     for p in (ckpt.ema, ckpt.params))  # fmt: skip
+    nets = [net for graph in export_lib.GRAPH_NETS.values() for net in graph]
+    exported, average, last = (
+        [np.asarray(x) for net in nets for x in jax.tree_util.tree_leaves(p[net])] for p in (params, ckpt.ema, ckpt.params)
+    )
     for a, b in zip(exported, average, strict=True):
         np.testing.assert_array_equal(a, b)
     assert any(not np.array_equal(a, b) for a, b in zip(exported, last))
