@@ -3,7 +3,9 @@
 For every config of an evaluation set (`sss gen-data --evaluation ...`, which
 holds 8192 tracer exits per config), draws 4096 exits from the model (ONNX
 graphs through onnxruntime, then the model's surface steps onto P = 0: what
-the renderer runs before its projection onto the mesh) and compares them
+the renderer runs before its projection onto the mesh; half of them, as the
+renderer does, from the config's mirror image y -> -y, mirrored back;
+`--no-mirror` draws all from the config) and compares them
 with the first 4096 tracer exits by the energy distance
     D^2(X, Y) = 2 E|X - Y| - E|X - X'| - E|Y - Y'|
 (Szekely and Rizzo 2013; zero iff the distributions agree). The noise floor is
@@ -182,6 +184,21 @@ def params_sampler(params, stats: data_lib.Standardization, steps: int):
     return sample
 
 
+def mirror_symmetrized(sample):
+    """The sampler that draws half its exits from the config and half from its mirror
+    image, mirrored back (model.MIRROR_FEATURE_SIGNS); absorption their mean."""
+    from jax_train import model as model_lib
+
+    def symmetric(features, z):
+        half = len(z) // 2
+        direct, absorption = sample(features, z[:half])
+        mirrored, mirrored_absorption = sample(features * model_lib.MIRROR_FEATURE_SIGNS, z[half:])
+        exits = np.concatenate([direct, mirrored * model_lib.MIRROR_EXIT_SIGNS])
+        return exits, 0.5 * (absorption + mirrored_absorption)
+
+    return symmetric
+
+
 def bucket_of(albedo_eff: float, g: float) -> str:
     return f"{'low' if albedo_eff < 0.5 else 'high'} albedo, {'low' if g < 0.475 else 'high'} g"
 
@@ -280,6 +297,9 @@ def main() -> None:
     parser.add_argument("--plot", type=Path, default=None, help="PNG of tracer vs model exits per bucket")
     parser.add_argument("--plot-worst", type=Path, default=None,
                         help=f"PNG of tracer vs model exits of the {WORST_SHOWN} configs farthest from the tracer")
+    parser.add_argument("--no-mirror", action="store_true",
+                        help="draw every sample from the config itself, not half from its mirror image "
+                             "(the renderer draws half and half)")
     parser.add_argument("--training-data", type=Path, default=None,
                         help="the model's training set: adds buckets of configs on shape instances it trained on "
                              "and on the others (for an evaluation set made with the training seed)")
@@ -293,6 +313,8 @@ def main() -> None:
         sample, latent_z, model_frame = checkpoint_sampler(args.checkpoint, args.surface_steps)
     else:
         sample, latent_z, model_frame = onnx_sampler(args.model, args.surface_steps)
+    if not args.no_mirror:
+        sample = mirror_symmetrized(sample)
     rng = np.random.default_rng(args.seed)
     trained_on = data_lib.training_instances(args.training_data) if args.training_data else None
 

@@ -304,6 +304,14 @@ MONOMIAL_EXPONENTS = np.array(
     [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [2, 0, 0], [1, 1, 0], [1, 0, 1], [0, 2, 0], [0, 1, 1], [0, 0, 2],
      [3, 0, 0], [2, 1, 0], [2, 0, 1], [1, 2, 0], [1, 1, 1], [1, 0, 2], [0, 3, 0], [0, 2, 1], [0, 1, 2], [0, 0, 3]]
 )
+#: The mirror y -> -y of the incident frame: P(x, -y, z) has the coefficients
+#: of odd powers of y negated, and the medium scatters it into the mirrored
+#: exits (x, -y, z). In the normal-aligned frame the mirrored config is again
+#: one of the frame's (c3 = 0, c2 >= 0), so it is an exact symmetry of the
+#: data that the networks otherwise learn only approximately. Signs of the
+#: 23 raw features (c1..c20, alpha_eff', g, eta) and of the exit.
+MIRROR_FEATURE_SIGNS = np.concatenate([(-1.0) ** MONOMIAL_EXPONENTS[:, 1], np.ones(3)]).astype(np.float32)
+MIRROR_EXIT_SIGNS = np.array([1.0, -1.0, 1.0], np.float32)
 #: Damping of the Newton step, in units of |grad P|^2 (the fit makes
 #: |grad P(0)| about 1): keeps the step bounded where grad P vanishes.
 SURFACE_DAMPING = 0.1

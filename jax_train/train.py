@@ -73,6 +73,11 @@ starts from the same map of raw features to raw exits.
 (Polyak averaging), which validation, export, ``bench/model_quality.py`` and
 a later ``--init`` read: the iterates of a noisy stage wander about a point
 that their average lies nearer (jax_train/README.md, "A moving average").
+
+``--mirror`` replaces each batch row (a sample, or a whole config) by its
+mirror image y -> -y with probability 1/2 (``model.MIRROR_FEATURE_SIGNS``):
+the mirrored shape's exits are the mirrored exits, an exact symmetry that
+doubles the configs the networks see (jax_train/README.md, "The mirror").
 """
 
 from __future__ import annotations
@@ -190,6 +195,7 @@ class RunConfig(NamedTuple):
     batch_unit: str = "exit"  # one of BATCH_UNITS
     frame: str = "authors"  # incident frame of the data, data.FRAMES (runs before it: authors)
     ema: float | None = None  # decay of the parameters' moving average (--ema); None: none kept
+    mirror: bool = False  # each batch row mirrored y -> -y with probability 1/2 (--mirror)
 
     def to_json(self) -> dict:
         """JSON form (nested NamedTuples become objects)."""
@@ -206,6 +212,7 @@ class RunConfig(NamedTuple):
             "batch_unit": self.batch_unit,
             "frame": self.frame,
             "ema": self.ema,
+            "mirror": self.mirror,
         }
 
 
@@ -454,18 +461,34 @@ def make_train_step(
     return train_step
 
 
+def mirrored_rows(batch: data_lib.Batch | data_lib.ConfigBatch, key: jax.Array):
+    """The batch with each row (sample or whole config) replaced by its mirror
+    image y -> -y with probability 1/2 (model.MIRROR_FEATURE_SIGNS): the same
+    medium scatters the mirrored shape into the mirrored exits."""
+    flip = jax.random.bernoulli(key, 0.5, batch.features.shape[:1])  # [B]
+    features = jnp.where(flip[:, None], batch.features * model_lib.MIRROR_FEATURE_SIGNS, batch.features)
+    flip_exits = flip.reshape(flip.shape + (1,) * (batch.exits.ndim - 1))
+    exits = jnp.where(flip_exits, batch.exits * model_lib.MIRROR_EXIT_SIGNS, batch.exits)
+    return batch._replace(features=features, exits=exits)
+
+
 def make_advance(
-    train_step: Callable, ema_decay: float | None = None
+    train_step: Callable, ema_decay: float | None = None, mirror: bool = False
 ) -> Callable[[TrainState, data_lib.Batch], tuple[TrainState, Metrics]]:
-    """Jitted ``advance(state, batch) -> (state, metrics)``: split the key, take a
-    step, and move ``state.ema`` (if kept) by ``ema <- decay ema + (1 - decay) params``.
+    """Jitted ``advance(state, batch) -> (state, metrics)``: split the key, mirror
+    rows of the batch (``mirror``, :func:`mirrored_rows`), take a step, and move
+    ``state.ema`` (if kept) by ``ema <- decay ema + (1 - decay) params``.
 
     ``state.step`` is a Python int and is incremented outside the jit.
     """
 
     @jax.jit
     def _advance(params, opt_state, ema, key, batch):
-        key, step_key = jax.random.split(key)
+        if mirror:
+            key, step_key, mirror_key = jax.random.split(key, 3)
+            batch = mirrored_rows(batch, mirror_key)
+        else:
+            key, step_key = jax.random.split(key)
         params, opt_state, metrics = train_step(params, opt_state, batch, step_key)
         if ema is not None:
             ema = optax.incremental_update(params, ema, 1.0 - ema_decay)
@@ -625,6 +648,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     meta["run"].setdefault("frame", "authors")  # runs before format 2
     meta["run"].setdefault("batch_unit", "exit")  # runs before --batch-unit
     meta["run"].setdefault("ema", None)  # runs before --ema
+    meta["run"].setdefault("mirror", False)  # runs before --mirror
     config = model_lib.ModelConfig.from_json(meta["run"]["model"])
 
     def params_under(prefix: str) -> model_lib.Params | None:
@@ -825,6 +849,7 @@ class TrainOptions(NamedTuple):
     init: Path | None = None
     init_other_data: bool = False
     ema: float | None = None
+    mirror: bool = False
     schedule: Schedule = Schedule()
     weights: LossWeights = LossWeights()
     objective: Objective = Objective()
@@ -882,6 +907,7 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
         batch_unit=opts.batch_unit,
         frame=data_lib.FRAMES[dataset.manifest["version"]],
         ema=opts.ema,
+        mirror=opts.mirror,
     )
     optimizer = make_optimizer(opts.schedule)
     lr_at = jax.jit(learning_rate_schedule(opts.schedule))
@@ -919,7 +945,9 @@ def train(opts: TrainOptions) -> tuple[TrainState, list[dict]]:
     val_batches = data_lib.fixed_batches(dataset.validation, opts.batch, opts.val_samples)
     val_key = validation_key(opts.seed)
     steps = opts.model.surface_steps
-    advance = make_advance(make_train_step(optimizer, stats, opts.weights, opts.objective, steps), opts.ema)
+    advance = make_advance(
+        make_train_step(optimizer, stats, opts.weights, opts.objective, steps), opts.ema, opts.mirror
+    )
     evaluate = make_evaluate(stats, opts.weights, opts.objective, steps)
 
     def checkpoint():
@@ -1081,6 +1109,12 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         "and validate, export and --init from it (e.g. 0.9998; default: none)",
     )
     p.add_argument(
+        "--mirror",
+        action="store_true",
+        help="mirror each batch row (sample or config) y -> -y with probability 1/2: "
+        "the exact symmetry of the normal-aligned frame, taught by augmentation",
+    )
+    p.add_argument(
         "--checkpoint-minutes",
         type=float,
         default=5.0,
@@ -1158,6 +1192,7 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         init=a.init,
         init_other_data=a.init_other_data,
         ema=a.ema,
+        mirror=a.mirror,
         schedule=Schedule(lr=a.lr, decay_steps=a.decay_steps),
         weights=LossWeights(exit=a.exit_weight, absorption=a.absorption_weight),
         objective=Objective(a.objective, a.exit_samples),

@@ -10,7 +10,7 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use crate::descriptor::fit::{fit, FitOptions, PointCloud};
-use crate::descriptor::{incident_frame, Cubic};
+use crate::descriptor::{incident_frame, Cubic, MIRROR};
 use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
 use crate::geometry::{Bvh, SurfaceSampler, TriangleMesh};
@@ -545,7 +545,8 @@ impl Prepared {
 
 /// Runs the experiment of `config` with the learned model in place of the
 /// walk: features -> model -> exit in the scaled incident frame -> projection
-/// onto the shape's mesh along +/-grad P, as the renderer does.
+/// onto the shape's mesh along +/-grad P, as the renderer does (each entry
+/// asks about the shape or its mirror image, `render::sss`).
 pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfModel) -> Result<ModelTraceStats> {
     use crate::dataset::FEATURES;
     use crate::inference::{EXIT, LATENT, Z};
@@ -589,9 +590,10 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
     let mut z_rng = Pcg64Mcg::seed_from_u64(config.seed ^ 0x5eed_2000_0000_0001);
     for batch in entries.chunks(MODEL_BATCH) {
         let n = batch.len();
+        let mirrored: Vec<bool> = (0..n).map(|_| z_rng.random()).collect();
         let mut features = Vec::with_capacity(n * FEATURES.len());
-        for e in batch {
-            features.extend(e.poly.to_f32());
+        for (e, &mirrored) in batch.iter().zip(&mirrored) {
+            features.extend(if mirrored { e.poly.mirrored() } else { e.poly }.to_f32());
             features.extend(material);
         }
         let z: Vec<f32> = (0..n * Z / 2)
@@ -603,9 +605,10 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
         let surface = model.surface();
         let projected: Vec<Option<DVec3>> = batch
             .par_iter()
-            .zip(exit.par_chunks_exact(EXIT))
-            .map(|(e, x)| {
-                let local = surface.apply(&e.poly, DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2])));
+            .zip(exit.par_chunks_exact(EXIT).zip(&mirrored))
+            .map(|(e, (x, &mirrored))| {
+                let decoded = DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2]));
+                let local = surface.apply(&e.poly, if mirrored { decoded * MIRROR } else { decoded });
                 crate::descriptor::project_local(&prepared.bvh, e.point, &e.frame, sigma_n, &e.poly, local, reach)
                     .map(|hit| hit.point.as_dvec3())
             })

@@ -11,6 +11,6 @@ pub mod precompute;
 pub mod project;
 
 pub use fit::{fit, Fit, FitOptions, PointCloud};
-pub use poly::{Cubic, FrameChange, N_COEFFS};
+pub use poly::{Cubic, FrameChange, MIRROR, N_COEFFS};
 pub use precompute::{frame_from_z, incident_frame, PrecomputeStats, VertexDescriptors};
 pub use project::{project, project_local};

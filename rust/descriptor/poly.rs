@@ -143,6 +143,9 @@ pub fn monomial_gradients(p: DVec3) -> [[f64; N_COEFFS]; 3] {
     ]
 }
 
+/// The mirror y -> -y as a scale of a point (`p * MIRROR`), the map of [`Cubic::mirrored`].
+pub const MIRROR: DVec3 = DVec3::new(1.0, -1.0, 1.0);
+
 /// A cubic P(p) = sum_k c_k m_k(p).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Cubic(pub [f64; N_COEFFS]);
@@ -183,6 +186,20 @@ impl Cubic {
         for (c, e) in c.iter_mut().zip(&EXPONENTS) {
             let degree = e.iter().map(|&p| i32::from(p)).sum::<i32>();
             *c *= s.powi(degree - 1);
+        }
+        Cubic(c)
+    }
+
+    /// The mirror image y -> -y: R(x, y, z) = self(x, -y, z), the coefficients of
+    /// odd powers of y negated. In the incident frame the medium scatters the
+    /// mirrored shape into the mirrored exits, so a model may be asked about
+    /// either (`render::sss`, "mirror"); the normal-aligned frame maps onto itself.
+    pub fn mirrored(&self) -> Cubic {
+        let mut c = self.0;
+        for (c, e) in c.iter_mut().zip(&EXPONENTS) {
+            if e[1] % 2 == 1 {
+                *c = -*c;
+            }
         }
         Cubic(c)
     }
@@ -266,6 +283,25 @@ mod tests {
         for _ in 0..10 {
             let x = DVec3::new(rng.random(), rng.random(), rng.random());
             assert!((q.eval(x) - p.eval(s * x) / s).abs() < 1e-12);
+        }
+    }
+
+    /// The mirror is the substitution y -> -y (the same as the general frame
+    /// change by diag(1, -1, 1)), and the surface steps commute with it: a
+    /// model asked about the mirrored shape lands on the mirrored surface.
+    #[test]
+    fn mirror_substitutes_minus_y_and_commutes_with_the_surface_steps() {
+        let mut rng = Pcg64Mcg::seed_from_u64(9);
+        let p = Cubic(std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+        let m = p.mirrored();
+        let by_frame = p.rotated(DMat3::from_diagonal(MIRROR));
+        assert!(m.0.iter().zip(&by_frame.0).all(|(a, b)| (a - b).abs() < 1e-12));
+        assert_eq!(m.mirrored(), p);
+        for _ in 0..10 {
+            let x = 4.0 * DVec3::new(rng.random(), rng.random(), rng.random()) - 2.0;
+            assert!((m.eval(x) - p.eval(x * MIRROR)).abs() < 1e-12);
+            let stepped = p.toward_zero(x * MIRROR, 8, 0.1, 1.0) * MIRROR;
+            assert!((m.toward_zero(x, 8, 0.1, 1.0) - stepped).length() < 1e-12);
         }
     }
 

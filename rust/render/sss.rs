@@ -3,7 +3,11 @@
 //!
 //! - `learned`: features -> model (feature and absorption nets once per
 //!   query, decoder once per sample) -> exit x' in the scaled incident frame ->
-//!   projection onto the mesh along +/-grad P (section 4, "Projection").
+//!   projection onto the mesh along +/-grad P (section 4, "Projection"). Each
+//!   query asks the model about its shape or, with probability 1/2, about the
+//!   shape's mirror image y -> -y and mirrors the exit back: the medium's
+//!   exact symmetry, which the networks hold only approximately, so the
+//!   two halves average their errors at no cost (`Cubic::mirrored`).
 //! - `volpath`: the reference random walk inside the mesh (the medium core of
 //!   `sss trace`); the path leaves along the walk's own refracted direction.
 //! - `volpath-diffuse` (PT [diffuse]): the same walk, with the exit direction
@@ -26,7 +30,7 @@ use rayon::prelude::*;
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
 use crate::dataset::FEATURES;
-use crate::descriptor::{project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, N_COEFFS};
+use crate::descriptor::{project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, MIRROR, N_COEFFS};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
@@ -334,15 +338,19 @@ impl Subsurface {
         let n = queries.len();
         let mut features = vec![0f32; n * FEATURES.len()];
         let mut z = vec![0f32; n * Z];
+        let mut mirrored = vec![false; n];
         let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
         let clamped_rows = AtomicU64::new(0);
         features
             .par_chunks_exact_mut(FEATURES.len())
             .zip(z.par_chunks_exact_mut(Z))
+            .zip(mirrored.par_iter_mut())
             .zip(queries.par_iter_mut().zip(&locals))
-            .for_each(|((row, z), (q, (_, poly)))| {
+            .for_each(|(((row, z), mirrored), (q, (_, poly)))| {
                 let (object, channel) = self.channel(q);
-                for (f, c) in row[..N_COEFFS].iter_mut().zip(poly.0) {
+                *mirrored = q.rng.random();
+                let asked = if *mirrored { poly.mirrored() } else { *poly };
+                for (f, c) in row[..N_COEFFS].iter_mut().zip(asked.0) {
                     *f = c as f32;
                 }
                 if let Some(range) = &self.training_range {
@@ -383,9 +391,10 @@ impl Subsurface {
             .par_iter()
             .zip(&locals)
             .zip(exit.par_chunks_exact(EXIT))
-            .zip(absorption.par_iter())
-            .map(|(((q, local_frame), e), &a)| {
+            .zip(absorption.par_iter().zip(&mirrored))
+            .map(|(((q, local_frame), e), (&a, &mirrored))| {
                 let decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+                let decoded = if mirrored { decoded * MIRROR } else { decoded };
                 let local = surface.apply(&local_frame.1, decoded);
                 if !local.is_finite() || !a.is_finite() {
                     return (Exit::Lost, true);

@@ -164,11 +164,13 @@ def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
     return [np.asarray(x) for x in jax.tree_util.tree_leaves(trees)] + [np.asarray(jax.random.key_data(state.key))]
 
 
-@pytest.mark.parametrize(("unit", "ema"), [("exit", None), ("config", None), ("exit", 0.9)])
-def test_resume_is_bit_for_bit(small, tmp_path, unit, ema):
+@pytest.mark.parametrize(
+    ("unit", "ema", "mirror"), [("exit", None, False), ("config", None, False), ("exit", 0.9, False), ("config", None, True)]
+)
+def test_resume_is_bit_for_bit(small, tmp_path, unit, ema, mirror):
     # 40 steps of batch 64 over 512 training rows (or 5 of the 64 training configs of
     # 8 exits): the break at step 13 is mid-epoch.
-    common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0, ema=ema)
+    common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0, ema=ema, mirror=mirror)
     if unit == "config":
         common.update(batch=5, batch_unit=unit, objective=train_lib.Objective("energy", 4))
     whole, whole_history = train_lib.train(options(small, tmp_path / "whole", 40, **common))
@@ -189,6 +191,37 @@ def test_resume_is_bit_for_bit(small, tmp_path, unit, ema):
     restored = train_lib.restore_state(ckpt, train_lib.make_optimizer(train_lib.Schedule()))
     for a, b in zip(_leaves(whole), _leaves(restored), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("unit", ["exit", "config"])
+def test_mirror_flips_whole_rows_and_nothing_else(unit):
+    rng = np.random.default_rng(3)
+    features = rng.standard_normal((256, 23)).astype(np.float32)
+    shape = (256, 8, 3) if unit == "config" else (256, 3)
+    exits = rng.standard_normal(shape).astype(np.float32)
+    absorption = rng.random(256).astype(np.float32)
+    if unit == "config":
+        batch = data_lib.ConfigBatch(features, exits, np.full(256, 8, np.float32), absorption)
+    else:
+        batch = data_lib.Batch(features, exits, absorption)
+    out = train_lib.mirrored_rows(batch, jax.random.key(0))
+    f, x = np.asarray(out.features), np.asarray(out.exits).reshape(256, -1, 3)
+    flipped = ~np.isclose(f[:, 5], features[:, 5])  # c6, the xy coefficient
+    # About half the rows, each either untouched or mirrored whole: the odd powers of y
+    # (y, xy, yz, x^2 y, xyz, y^3, y z^2) and the exit's y negated, all else kept.
+    assert 96 < flipped.sum() < 160
+    odd_y = [2, 5, 8, 11, 14, 16, 18]
+    want_f = features.copy()
+    want_f[np.ix_(flipped, odd_y)] *= -1
+    want_x = exits.reshape(256, -1, 3).copy()
+    want_x[flipped, :, 1] *= -1
+    np.testing.assert_array_equal(f, want_f)
+    np.testing.assert_array_equal(x, want_x)
+    np.testing.assert_array_equal(np.asarray(out.absorption), absorption)
+    # The same key mirrors the same rows: applied twice, the batch comes back.
+    again = train_lib.mirrored_rows(out, jax.random.key(0))
+    np.testing.assert_array_equal(np.asarray(again.features), features)
+    np.testing.assert_array_equal(np.asarray(again.exits), exits)
 
 
 def test_ema_is_the_moving_average_and_what_the_run_produces(small, tmp_path):
