@@ -10,7 +10,7 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use crate::descriptor::fit::{fit, FitOptions, PointCloud};
-use crate::descriptor::{incident_frame, Cubic, MIRROR};
+use crate::descriptor::{incident_frame, Cubic};
 use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
 use crate::geometry::{Bvh, SurfaceSampler, TriangleMesh};
@@ -546,11 +546,9 @@ impl Prepared {
 /// Runs the experiment of `config` with the learned model in place of the
 /// walk: features -> model -> exit in the scaled incident frame -> projection
 /// onto the shape's mesh along +/-grad P, as the renderer does (each entry
-/// asks about the shape or its mirror image, `render::sss`).
+/// asks about the shape or its mirror image, [`crate::inference::ask`]).
 pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfModel) -> Result<ModelTraceStats> {
-    use crate::dataset::FEATURES;
-    use crate::inference::{EXIT, LATENT, Z};
-    use crate::random::standard_normals;
+    use crate::inference::ask::{self, Ask};
     if config.paths == 0 {
         return Err(Error::Other("--paths must be at least 1".into()));
     }
@@ -589,31 +587,17 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
     let reach = (hi - lo).length();
     let mut z_rng = Pcg64Mcg::seed_from_u64(config.seed ^ 0x5eed_2000_0000_0001);
     for batch in entries.chunks(MODEL_BATCH) {
-        let n = batch.len();
-        let mirrored: Vec<bool> = (0..n).map(|_| z_rng.random()).collect();
-        let mut features = Vec::with_capacity(n * FEATURES.len());
-        for (e, &mirrored) in batch.iter().zip(&mirrored) {
-            features.extend(if mirrored { e.poly.mirrored() } else { e.poly }.to_f32());
-            features.extend(material);
-        }
-        let z: Vec<f32> = (0..n * Z / 2)
-            .flat_map(|_| standard_normals(glam::Vec2::new(z_rng.random(), z_rng.random())))
-            .collect();
-        let (mut latent, mut absorption, mut exit) = (vec![0.0; n * LATENT], vec![0.0; n], vec![0.0; n * EXIT]);
-        model.shade(&features, &mut latent, &mut absorption)?;
-        model.decode(&latent, &z, &mut exit)?;
-        let surface = model.surface();
+        let asks: Vec<Ask> = batch.iter().map(|e| Ask::draw(e.poly, material, &mut z_rng)).collect();
+        let answers = ask::answer(model, &asks, None)?;
         let projected: Vec<Option<DVec3>> = batch
             .par_iter()
-            .zip(exit.par_chunks_exact(EXIT).zip(&mirrored))
-            .map(|(e, (x, &mirrored))| {
-                let decoded = DVec3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2]));
-                let local = surface.apply(&e.poly, if mirrored { decoded * MIRROR } else { decoded });
+            .zip(&answers.local)
+            .map(|(e, &local)| {
                 crate::descriptor::project_local(&prepared.bvh, e.point, &e.frame, sigma_n, &e.poly, local, reach)
                     .map(|hit| hit.point.as_dvec3())
             })
             .collect();
-        for ((e, &a), position) in batch.iter().zip(&absorption).zip(projected) {
+        for ((e, &a), position) in batch.iter().zip(&answers.absorption).zip(projected) {
             let a = f64::from(a).clamp(0.0, 1.0);
             let weight = 1.0 - a;
             stats.absorbed.push(a);

@@ -3,11 +3,13 @@
 //! At a shading point the feature net turns the 23 raw features into 64 latent
 //! features and the absorption net into the absorption probability; per sample,
 //! the decoder maps (latent, z ~ N(0, I4)) to an exit point in the scaled
-//! incident frame, which the caller then pulls onto the descriptor's P = 0 by
-//! the model's [`SurfaceSteps`]. [`BssrdfModel`] runs both halves on batches,
+//! incident frame, which is then pulled onto the descriptor's P = 0 by the
+//! model's [`SurfaceSteps`]. [`BssrdfModel`] runs both halves on batches,
 //! writing into the caller's buffers; [`NativeBackend`] (hand-rolled MLP) and
-//! [`OrtBackend`] (ONNX Runtime) implement it from the same artifact.
+//! [`OrtBackend`] (ONNX Runtime) implement it from the same artifact, and
+//! [`ask`] runs the whole sequence for a batch of queries.
 
+pub mod ask;
 pub mod mlp;
 pub mod model;
 pub mod native;

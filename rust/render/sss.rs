@@ -5,9 +5,7 @@
 //!   query, decoder once per sample) -> exit x' in the scaled incident frame ->
 //!   projection onto the mesh along +/-grad P (section 4, "Projection"). Each
 //!   query asks the model about its shape or, with probability 1/2, about the
-//!   shape's mirror image y -> -y and mirrors the exit back: the medium's
-//!   exact symmetry, which the networks hold only approximately, so the
-//!   two halves average their errors at no cost (`Cubic::mirrored`).
+//!   shape's mirror image y -> -y (`inference::ask`).
 //! - `volpath`: the reference random walk inside the mesh (the medium core of
 //!   `sss trace`); the path leaves along the walk's own refracted direction.
 //! - `volpath-diffuse` (PT [diffuse]): the same walk, with the exit direction
@@ -19,23 +17,21 @@
 //! model runs on large batches and the walks spread over all threads.
 
 use std::fmt;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use glam::{DMat3, DVec3, Vec3};
-use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
-use crate::dataset::FEATURES;
-use crate::descriptor::{project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors, MIRROR, N_COEFFS};
+use crate::descriptor::{project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
-use crate::inference::{BssrdfModel, EXIT, LATENT, Z};
+use crate::inference::ask::{self, Ask};
+use crate::inference::BssrdfModel;
 use crate::medium::Medium;
-use crate::random::standard_normals;
 use crate::volpath::walk::WalkMedium;
 use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
 
@@ -147,7 +143,9 @@ pub struct SssStats {
     pub non_finite: u64,
     /// Queries whose descriptor features were clamped to the training range.
     pub clamped_features: u64,
+    /// The model: its networks and its surface steps onto P = 0.
     pub inference: Duration,
+    /// Projection onto the mesh.
     pub projection: Duration,
     pub walks: Duration,
 }
@@ -335,67 +333,36 @@ impl Subsurface {
         model: &mut dyn BssrdfModel,
         stats: &mut SssStats,
     ) -> Result<Vec<Exit>> {
-        let n = queries.len();
-        let mut features = vec![0f32; n * FEATURES.len()];
-        let mut z = vec![0f32; n * Z];
-        let mut mirrored = vec![false; n];
         let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
-        let clamped_rows = AtomicU64::new(0);
-        features
-            .par_chunks_exact_mut(FEATURES.len())
-            .zip(z.par_chunks_exact_mut(Z))
-            .zip(mirrored.par_iter_mut())
-            .zip(queries.par_iter_mut().zip(&locals))
-            .for_each(|(((row, z), mirrored), (q, (_, poly)))| {
-                let (object, channel) = self.channel(q);
-                *mirrored = q.rng.random();
-                let asked = if *mirrored { poly.mirrored() } else { *poly };
-                for (f, c) in row[..N_COEFFS].iter_mut().zip(asked.0) {
-                    *f = c as f32;
-                }
-                if let Some(range) = &self.training_range {
-                    let mut clamped = false;
-                    for (f, &(lo, hi)) in row[..N_COEFFS].iter_mut().zip(range) {
-                        let inside = f.clamp(lo, hi);
-                        clamped |= inside != *f;
-                        *f = inside;
-                    }
-                    if clamped {
-                        clamped_rows.fetch_add(1, Ordering::Relaxed);
-                        if !object.warned.swap(true, Ordering::Relaxed) {
-                            eprintln!(
-                                "warning: material '{}': descriptor coefficients beyond the model's training \
-                                 range (mean +/- {TRAINING_SIGMAS} std); clamped",
-                                object.material
-                            );
-                        }
-                    }
-                }
-                row[N_COEFFS..].copy_from_slice(&channel.material_features);
-                let [a, b] = standard_normals(glam::Vec2::new(q.rng.random(), q.rng.random()));
-                let [c, d] = standard_normals(glam::Vec2::new(q.rng.random(), q.rng.random()));
-                z.copy_from_slice(&[a, b, c, d]);
-            });
-        stats.clamped_features += clamped_rows.into_inner();
+        let asks: Vec<Ask> = queries
+            .par_iter_mut()
+            .zip(&locals)
+            .map(|(q, (_, poly))| {
+                let material = self.channel(q).1.material_features;
+                Ask::draw(*poly, material, &mut q.rng)
+            })
+            .collect();
         let start = Instant::now();
-        let mut latent = vec![0f32; n * LATENT];
-        let mut absorption = vec![0f32; n];
-        let mut exit = vec![0f32; n * EXIT];
-        model.shade(&features, &mut latent, &mut absorption)?;
-        model.decode(&latent, &z, &mut exit)?;
+        let answers = ask::answer(model, &asks, self.training_range.as_deref())?;
         stats.inference += start.elapsed();
+        for (q, _) in queries.iter().zip(&answers.clamped).filter(|(_, &clamped)| clamped) {
+            stats.clamped_features += 1;
+            let object = self.channel(q).0;
+            if !object.warned.swap(true, Ordering::Relaxed) {
+                eprintln!(
+                    "warning: material '{}': descriptor coefficients beyond the model's training \
+                     range (mean +/- {TRAINING_SIGMAS} std); clamped",
+                    object.material
+                );
+            }
+        }
 
         let start = Instant::now();
-        let surface = model.surface();
         let exits: Vec<(Exit, bool)> = queries
             .par_iter()
             .zip(&locals)
-            .zip(exit.par_chunks_exact(EXIT))
-            .zip(absorption.par_iter().zip(&mirrored))
-            .map(|(((q, local_frame), e), (&a, &mirrored))| {
-                let decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
-                let decoded = if mirrored { decoded * MIRROR } else { decoded };
-                let local = surface.apply(&local_frame.1, decoded);
+            .zip(answers.local.par_iter().zip(&answers.absorption))
+            .map(|((q, local_frame), (&local, &a))| {
                 if !local.is_finite() || !a.is_finite() {
                     return (Exit::Lost, true);
                 }
