@@ -193,7 +193,7 @@ impl Cubic {
     /// The mirror image y -> -y: R(x, y, z) = self(x, -y, z), the coefficients of
     /// odd powers of y negated. In the incident frame the medium scatters the
     /// mirrored shape into the mirrored exits, so a model may be asked about
-    /// either (`render::sss`, "mirror"); the normal-aligned frame maps onto itself.
+    /// either (`inference::ask`); the normal-aligned frame maps onto itself.
     pub fn mirrored(&self) -> Cubic {
         let mut c = self.0;
         for (c, e) in c.iter_mut().zip(&EXPONENTS) {
