@@ -546,7 +546,9 @@ impl Prepared {
 /// Runs the experiment of `config` with the learned model in place of the
 /// walk: features -> model -> exit in the scaled incident frame -> projection
 /// onto the shape's mesh along +/-grad P, as the renderer does (each entry
-/// asks about the shape or its mirror image, [`crate::inference::ask`]).
+/// asks about the shape or its mirror image, [`crate::inference::ask`]), but
+/// without the renderer's clamp to the training range: this reports what the
+/// model itself does with the experiment.
 pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfModel) -> Result<ModelTraceStats> {
     use crate::inference::ask::{self, Ask};
     if config.paths == 0 {

@@ -239,21 +239,43 @@ mod tests {
     }
 
     #[test]
-    fn clamping_touches_only_the_coefficients_and_flags_the_rows() {
+    fn clamping_touches_only_the_coefficients_of_the_asked_cubic_and_flags_the_rows() {
+        // The range of the coefficient of y (odd under the mirror) is one-sided,
+        // so clamping the query's cubic before mirroring it would differ from
+        // clamping the mirror image that the model is asked about.
+        const Y: usize = 2;
         let mut model = Fake {
             exit: |_| [0.0; 3],
             surface: SurfaceSteps::default(),
             asked: Vec::new(),
         };
-        let range = vec![(-0.2f32, 0.2f32); N_COEFFS];
-        let small = Cubic([0.01; N_COEFFS]);
-        let answers = answer(&mut model, &[ask(asymmetric(), false), ask(small, true)], Some(&range)).unwrap();
-        assert_eq!(answers.clamped, [true, false]);
+        let mut range = vec![(-1.0f32, 1.0f32); N_COEFFS];
+        range[Y] = (0.0, 1.0);
+        let mut poly = Cubic([0.01; N_COEFFS]);
+        poly.0[Y] = 0.3;
+        let answers = answer(&mut model, &[ask(poly, false), ask(poly, true)], Some(&range)).unwrap();
+        assert_eq!(answers.clamped, [false, true]);
         let rows: Vec<&[f32]> = model.asked.chunks_exact(FEATURES.len()).collect();
-        assert!(rows[0][..N_COEFFS].iter().all(|c| (-0.2..=0.2).contains(c)));
-        assert!(rows[0][..N_COEFFS].contains(&0.2) && rows[0][..N_COEFFS].contains(&-0.2));
-        assert_eq!(rows[1][..N_COEFFS], small.mirrored().to_f32());
-        assert_eq!(rows[0][N_COEFFS..], [0.5, 0.3, -0.1]);
+        assert_eq!(rows[0][..N_COEFFS], poly.to_f32());
+        let mut expected = poly.mirrored().to_f32();
+        expected[Y] = 0.0;
+        assert_eq!(rows[1][..N_COEFFS], expected);
+        assert!(rows.iter().all(|r| r[N_COEFFS..] == [0.5, 0.3, -0.1]));
+    }
+
+    #[test]
+    fn a_draw_takes_the_mirror_then_two_box_muller_pairs() {
+        // The order the renderer has always drawn in (its images depend on it):
+        // the mirror's bool, then four uniforms as two pairs.
+        let mut rng = Pcg64Mcg::seed_from_u64(11);
+        let mut same = rng.clone();
+        for _ in 0..100 {
+            let ask = Ask::draw(asymmetric(), [0.5, 0.3, 0.0], &mut rng);
+            let mirrored: bool = same.random();
+            let [a, b] = standard_normals(Vec2::new(same.random(), same.random()));
+            let [c, d] = standard_normals(Vec2::new(same.random(), same.random()));
+            assert_eq!((ask.mirrored, ask.z), (mirrored, [a, b, c, d]));
+        }
     }
 
     #[test]

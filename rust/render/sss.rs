@@ -143,7 +143,7 @@ pub struct SssStats {
     pub non_finite: u64,
     /// Queries whose descriptor features were clamped to the training range.
     pub clamped_features: u64,
-    /// The model: its networks and its surface steps onto P = 0.
+    /// The model (`inference::ask`): its features, networks and surface steps onto P = 0.
     pub inference: Duration,
     /// Projection onto the mesh.
     pub projection: Duration,
