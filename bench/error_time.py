@@ -79,6 +79,19 @@ def error_map(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return np.stack([np.clip(2 * t, 0, 1), np.clip(2 * t - 1, 0, 1) * 0.8 + 0.2 * t, 0.3 * (1 - t)], axis=2)
 
 
+def reference_chunks(binary: Path, scene: Path, folder: Path, chunks: int, res: list[str]) -> list[tuple]:
+    """The reference's (image, stats) chunks: volpath at REFERENCE_CHUNK spp, chunk i
+    seeded 1000 (i + 1) and cached in folder/reference-<i>.exr, so raising the count
+    only adds chunks."""
+    refs = []
+    for i in range(chunks):
+        path = folder / f"reference-{i}.exr"
+        seed = str(1000 * (i + 1))
+        stats = render(binary, scene, path, ["--sss", "volpath", "--spp", str(REFERENCE_CHUNK), "--seed", seed, *res])
+        refs.append((read_exr(path), stats))
+    return refs
+
+
 def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict:
     scene = ROOT / "scenes" / f"{scene_name}.gltf"
     folder = a.out / scene_name
@@ -86,15 +99,7 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
     res = ["--res", *map(str, a.res)]
     spp = dict(item.split("=") for item in a.reference_spp_for).get(scene_name, a.reference_spp)
     chunks = max(2, int(spp) // REFERENCE_CHUNK)
-    refs = []
-    for i in range(chunks):
-        stats = render(
-            binary,
-            scene,
-            folder / f"reference-{i}.exr",
-            ["--sss", "volpath", "--spp", str(REFERENCE_CHUNK), "--seed", str(1000 * (i + 1)), *res],
-        )
-        refs.append((read_exr(folder / f"reference-{i}.exr"), stats))
+    refs = reference_chunks(binary, scene, folder, chunks, res)
     stack = np.stack([r[0] for r in refs])
     reference = stack.mean(axis=0)
     # The variance of the mean from the spread of the independent chunks.

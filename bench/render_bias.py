@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 from common import ROOT, machine, release_binary, write_json
-from error_time import REFERENCE_CHUNK, read_exr, render
+from error_time import REFERENCE_CHUNK, read_exr, reference_chunks, render
 
 SEEDS = (21, 22)
 TILE = 8
@@ -100,13 +100,8 @@ def main() -> None:
         shutil.rmtree(folder / "bias", ignore_errors=True)
     (folder / "bias").mkdir(parents=True, exist_ok=True)
     res = ["--res", *map(str, a.res)]
-    chunks = []
-    for i in range(a.reference_spp // REFERENCE_CHUNK):
-        path = folder / f"reference-{i}.exr"
-        seed = str(1000 * (i + 1))  # error_time.py's chunk seeds: the same cached images
-        render(binary, scene, path, ["--sss", "volpath", "--spp", str(REFERENCE_CHUNK), "--seed", seed, *res])
-        chunks.append(read_exr(path))
-    chunks = np.stack(chunks)
+    refs = reference_chunks(binary, scene, folder, a.reference_spp // REFERENCE_CHUNK, res)
+    chunks = np.stack([image for image, _ in refs])
     scale = scale_of(chunks)
 
     def two_renders(name: str, args: list[str]) -> np.ndarray:
