@@ -121,20 +121,28 @@ def surface_stepper(steps: int):
     return apply
 
 
-def onnx_sampler(model: Path, steps: int | None):
-    """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs
-    and ``steps`` surface steps (None: those that model.json prescribes); with the latent
-    size and the model's incident frame (data.FRAMES)."""
+def onnx_sampler(model: Path, steps: int | None, scale: bool = True):
+    """(features [23], z [n, 4]) -> (exits [n, 3] float64, absorption) through the exported graphs,
+    the scale net's factor where the model has one (``scale``) and ``steps`` surface steps (None:
+    those that model.json prescribes); with the latent size and the model's incident frame
+    (data.FRAMES)."""
     meta = json.loads((model / "model.json").read_text())
     on_surface = surface_stepper(meta.get("surface", {}).get("steps", 0) if steps is None else steps)
     options = ort.SessionOptions()
     options.intra_op_num_threads = os.cpu_count() or 1
     features_graph = ort.InferenceSession(str(model / meta["graphs"]["features"]["file"]), options)
     decoder = ort.InferenceSession(str(model / meta["graphs"]["decoder"]["file"]), options)
+    scale_graph = (
+        ort.InferenceSession(str(model / meta["graphs"]["scale"]["file"]), options)
+        if scale and "scale" in meta["graphs"] else None
+    )
 
     def sample(features, z):
-        latent, absorption = features_graph.run(["latent", "absorption"], {"features": features[None, :].astype(np.float32)})
+        row = {"features": features[None, :].astype(np.float32)}
+        latent, absorption = features_graph.run(["latent", "absorption"], row)
         exits = decoder.run(["exit"], {"latent": np.repeat(latent, len(z), 0), "z": z})[0]
+        if scale_graph is not None:
+            exits = exits * np.exp(scale_graph.run(["log_scale"], {**row, "latent": latent})[0][0, 0])
         return on_surface(features, exits), float(absorption[0, 0])
 
     return sample, meta["latent_z"], meta["training"].get("frame", "authors")
@@ -300,6 +308,8 @@ def main() -> None:
     parser.add_argument("--no-mirror", action="store_true",
                         help="draw every sample from the config itself, not half from its mirror image "
                              "(the renderer draws half and half)")
+    parser.add_argument("--no-scale", action="store_true",
+                        help="leave out the model's scale net (jax_train/scale.py), where it has one")
     parser.add_argument("--training-data", type=Path, default=None,
                         help="the model's training set: adds buckets of configs on shape instances it trained on "
                              "and on the others (for an evaluation set made with the training seed)")
@@ -312,7 +322,7 @@ def main() -> None:
     if args.checkpoint:
         sample, latent_z, model_frame = checkpoint_sampler(args.checkpoint, args.surface_steps)
     else:
-        sample, latent_z, model_frame = onnx_sampler(args.model, args.surface_steps)
+        sample, latent_z, model_frame = onnx_sampler(args.model, args.surface_steps, not args.no_scale)
     if not args.no_mirror:
         sample = mirror_symmetrized(sample)
     rng = np.random.default_rng(args.seed)

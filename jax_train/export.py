@@ -52,6 +52,8 @@ The export is written to a temporary folder, checked with onnxruntime
 against JAX on 10 000 random inputs (max abs difference <= 1e-5 on every
 output) and against its own metadata, and only then renamed into ``--out``;
 a model that fails is not written.
+A ``scale.onnx`` in ``--out`` (``jax_train/scale.py``, which corrects one
+decoder's exit scale) is removed: it belongs to the model being replaced.
 """
 
 from __future__ import annotations
@@ -83,6 +85,8 @@ FEATURES_FILE = "features.onnx"
 DECODER_FILE = "decoder.onnx"
 METADATA_FILE = "model.json"
 PARITY_FILE = "parity.npz"
+#: A scale net's graph (jax_train/scale.py): it corrects one decoder, so a new export drops it.
+SCALE_FILE = "scale.onnx"
 #: Largest accepted |onnxruntime - JAX| on any output element.
 PARITY_TOLERANCE = 1e-5
 PARITY_SAMPLES = 10_000
@@ -180,13 +184,22 @@ def _tags(arrays: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
     return {k: (rng.standard_normal(v.shape) + 3.0).astype(np.float32) for k, v in arrays.items()}
 
 
-def convert(graph: str, arrays: dict[str, np.ndarray], config: model_lib.ModelConfig):
-    """Traces one graph with jax2onnx and gives its parameters stable names.
+def trace_named(
+    graph: str,
+    fn_of: Callable[[dict[str, np.ndarray]], Callable],
+    arrays: dict[str, np.ndarray],
+    specs: list[tuple[str, int]],
+    inputs: list[str],
+    outputs: list[str],
+):
+    """Traces ``fn_of(arrays)`` with jax2onnx and gives its parameters stable names.
 
     Args:
-      graph: "features" or "decoder".
-      arrays: the graph's named parameters (:func:`graph_params`).
-      config: model sizes (input widths).
+      graph: the graph's name (model name ``learned_sss_<graph>``, tag seed).
+      fn_of: builds the exported function from named arrays.
+      arrays: the graph's named parameters.
+      specs: input shapes, (dynamic batch name, width) each.
+      inputs, outputs: the graph's input and output names.
 
     Returns:
       The onnx.ModelProto, with initializers named and shaped as ``arrays``.
@@ -199,14 +212,8 @@ def convert(graph: str, arrays: dict[str, np.ndarray], config: model_lib.ModelCo
     from onnx import numpy_helper
 
     tags = _tags(arrays, seed=sum(map(ord, graph)))
-    if graph == "features":
-        fn, specs = features_fn(tags), [("B", config.num_features)]
-        inputs, outputs = ["features"], ["latent", "absorption"]
-    else:
-        fn, specs = decoder_fn(tags), [("B", config.feature_dim), ("B", config.latent_dim)]
-        inputs, outputs = ["latent", "z"], ["exit"]
     proto = to_onnx(
-        fn,
+        fn_of(tags),
         specs,
         model_name=f"learned_sss_{graph}",
         opset=OPSET,
@@ -236,6 +243,17 @@ def convert(graph: str, arrays: dict[str, np.ndarray], config: model_lib.ModelCo
     proto.producer_name = "learned-sss jax_train/export.py"
     onnx.checker.check_model(proto, full_check=True)
     return proto
+
+
+def convert(graph: str, arrays: dict[str, np.ndarray], config: model_lib.ModelConfig):
+    """One of the VAE's graphs, "features" or "decoder", by :func:`trace_named`."""
+    if graph == "features":
+        return trace_named(
+            graph, features_fn, arrays, [("B", config.num_features)], ["features"], ["latent", "absorption"]
+        )
+    return trace_named(
+        graph, decoder_fn, arrays, [("B", config.feature_dim), ("B", config.latent_dim)], ["latent", "z"], ["exit"]
+    )
 
 
 # ---- Metadata -------------------------------------------------------------------
@@ -640,6 +658,7 @@ def export(checkpoint: str | Path, out: str | Path, surface_steps: int | None = 
         read_metadata(tmp)
         for name in (FEATURES_FILE, DECODER_FILE, PARITY_FILE, METADATA_FILE):
             os.replace(tmp / name, out / name)
+        (out / SCALE_FILE).unlink(missing_ok=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return Exported(meta, diffs)

@@ -77,6 +77,19 @@ fn parity_with_jax() {
             max_diff(&e, &exit)
         );
     }
+    // The scale net, where the model has one (jax_train/scale.py).
+    let shipped_scale = npz.names().unwrap().iter().any(|n| n == "log_scale");
+    assert_eq!(native.rescales(), shipped_scale);
+    assert_eq!(ort.rescales(), shipped_scale);
+    if shipped_scale {
+        let log_scale = read(&mut npz, "log_scale.npy");
+        for model in [&mut native as &mut dyn BssrdfModel, &mut ort] {
+            let mut s = vec![0.0; rows];
+            model.log_scale(&features, &latent, &mut s).unwrap();
+            let d = max_diff(&s, &log_scale);
+            assert!(d <= TOLERANCE, "{}: log_scale off by {d}", model.name());
+        }
+    }
     // The surface steps, which the caller applies to decoded exits, against JAX's.
     let surface_exit = read(&mut npz, "surface_exit.npy");
     let surface = native.surface();
@@ -97,8 +110,9 @@ fn parity_with_jax() {
     );
 }
 
-/// Native vs ONNX Runtime on `features` rows with random z; returns the max differences.
-fn compare(features: &[f32], seed: u64) -> [f32; 3] {
+/// Native vs ONNX Runtime on `features` rows with random z; returns the max
+/// differences of latent, absorption, exit and log scale.
+fn compare(features: &[f32], seed: u64) -> [f32; 4] {
     let rows = features.len() / 23;
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let z: Vec<f32> = (0..rows * Z).map(|_| rng.random_range(-3.0..3.0)).collect();
@@ -108,11 +122,13 @@ fn compare(features: &[f32], seed: u64) -> [f32; 3] {
         let (mut l, mut a, mut e) = (vec![0.0; rows * LATENT], vec![0.0; rows], vec![0.0; rows * EXIT]);
         model.shade(features, &mut l, &mut a).unwrap();
         model.decode(&l, &z, &mut e).unwrap();
-        assert!(e.iter().chain(&l).chain(&a).all(|v| v.is_finite()));
-        outputs.push((l, a, e));
+        let mut s = vec![0.0; rows];
+        model.log_scale(features, &l, &mut s).unwrap();
+        assert!(e.iter().chain(&l).chain(&a).chain(&s).all(|v| v.is_finite()));
+        outputs.push((l, a, e, s));
     }
-    let ((l0, a0, e0), (l1, a1, e1)) = (&outputs[0], &outputs[1]);
-    [max_diff(l0, l1), max_diff(a0, a1), max_diff(e0, e1)]
+    let ((l0, a0, e0, s0), (l1, a1, e1, s1)) = (&outputs[0], &outputs[1]);
+    [max_diff(l0, l1), max_diff(a0, a1), max_diff(e0, e1), max_diff(s0, s1)]
 }
 
 /// 100 000 random inputs spread over the training distribution (mean +- 3 std
@@ -142,7 +158,7 @@ fn native_matches_onnx_runtime_on_random_inputs() {
     let d = compare(&features, 2);
     assert!(
         d.iter().all(|&d| d <= TOLERANCE),
-        "latent, absorption, exit differences {d:?}"
+        "latent, absorption, exit, log scale differences {d:?}"
     );
 }
 
@@ -158,7 +174,7 @@ fn native_matches_onnx_runtime_on_generated_features() {
     let d = compare(features.as_slice().unwrap(), 3);
     assert!(
         d.iter().all(|&d| d <= TOLERANCE),
-        "latent, absorption, exit differences {d:?}"
+        "latent, absorption, exit, log scale differences {d:?}"
     );
     std::fs::remove_dir_all(&out).unwrap();
 }
@@ -245,6 +261,18 @@ fn broken_models_are_clear_errors() {
         .unwrap()
         .to_string()
         .contains("feature_net.9.weight"));
+    // A scale graph without its network.
+    let dir = model_copy("scale");
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("model.json")).unwrap()).unwrap();
+    meta["graphs"]["scale"] = serde_json::json!({"file": "scale.onnx"});
+    meta["networks"].as_object_mut().unwrap().remove("scale_net");
+    std::fs::write(dir.join("model.json"), meta.to_string()).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("scale_net") && ort.contains("scale_net"),
+        "{native} / {ort}"
+    );
 }
 
 #[test]

@@ -1,8 +1,9 @@
 //! Asking the model for exits: the one sequence that the renderer and
 //! `sss trace --model` share. Per query, the features of its cubic (or of the
 //! cubic's mirror image), the feature and absorption nets, the decoder, the
-//! exit mirrored back where the mirror image was asked about, and the
-//! model's surface steps onto the query's own P = 0.
+//! exit scaled about the entry by the scale net's exp(log_scale) where the
+//! model has one, mirrored back where the mirror image was asked about, and
+//! the model's surface steps onto the query's own P = 0.
 //!
 //! The mirror y -> -y is the medium's one exact symmetry left in the incident
 //! frame ([`Cubic::mirrored`]): the mirrored shape scatters light into the
@@ -100,12 +101,17 @@ pub fn answer(model: &mut dyn BssrdfModel, asks: &[Ask], range: Option<&[(f32, f
     let (mut latent, mut absorption, mut exit) = (vec![0.0; n * LATENT], vec![0.0; n], vec![0.0; n * EXIT]);
     model.shade(&features, &mut latent, &mut absorption)?;
     model.decode(&latent, &z, &mut exit)?;
+    let mut log_scale = vec![0.0; n];
+    if model.rescales() {
+        model.log_scale(&features, &latent, &mut log_scale)?;
+    }
     let surface = model.surface();
     let local = exit
         .par_chunks_exact(EXIT)
         .zip(asks)
-        .map(|(e, ask)| {
-            let decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+        .zip(&log_scale)
+        .map(|((e, ask), &s)| {
+            let decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2])) * f64::from(s).exp();
             surface.apply(&ask.poly, if ask.mirrored { decoded * MIRROR } else { decoded })
         })
         .collect();
@@ -132,11 +138,13 @@ mod tests {
     }
 
     /// A fake model that remembers the features it was asked about and puts
-    /// its exit at `exit(features)`, its absorption at 0.25.
+    /// its exit at `exit(features)`, its absorption at 0.25, and its log
+    /// scale at `log_scale(features)` where it has one.
     struct Fake {
         exit: fn(&[f32]) -> [f32; 3],
         surface: SurfaceSteps,
         asked: Vec<f32>,
+        log_scale: Option<fn(&[f32]) -> f32>,
     }
 
     impl BssrdfModel for Fake {
@@ -155,6 +163,18 @@ mod tests {
         fn decode(&mut self, latent: &[f32], _z: &[f32], exit: &mut [f32]) -> Result<()> {
             for (e, l) in exit.chunks_exact_mut(EXIT).zip(latent.chunks_exact(LATENT)) {
                 e.copy_from_slice(&l[..3]);
+            }
+            Ok(())
+        }
+
+        fn rescales(&self) -> bool {
+            self.log_scale.is_some()
+        }
+
+        fn log_scale(&mut self, features: &[f32], _latent: &[f32], log_scale: &mut [f32]) -> Result<()> {
+            let f = self.log_scale.expect("asked only when it rescales");
+            for (s, row) in log_scale.iter_mut().zip(features.chunks_exact(FEATURES.len())) {
+                *s = f(row);
             }
             Ok(())
         }
@@ -195,6 +215,7 @@ mod tests {
             exit: |_| [0.3, 0.5, -0.2],
             surface: SurfaceSteps::default(),
             asked: Vec::new(),
+            log_scale: None,
         };
         let poly = asymmetric();
         let answers = answer(&mut model, &[ask(poly, false), ask(poly, true)], None).unwrap();
@@ -223,6 +244,7 @@ mod tests {
                 max_step: 1.0,
             },
             asked: Vec::new(),
+            log_scale: None,
         };
         let poly = asymmetric();
         assert_eq!(poly.mirrored().0[Y], -poly.0[Y]);
@@ -239,6 +261,38 @@ mod tests {
     }
 
     #[test]
+    fn the_scale_nets_factor_scales_the_exit_about_the_entry_before_the_mirror_and_the_steps() {
+        // The log scale is the asked features' (here their coefficient of y,
+        // odd under the mirror, so the two asks get different factors); the
+        // factor multiplies the decoded exit, the mirror flips it back, and
+        // the steps start from the scaled exit.
+        const Y: usize = 2;
+        let surface = SurfaceSteps {
+            steps: 8,
+            damping: 0.1,
+            max_step: 1.0,
+        };
+        let mut model = Fake {
+            exit: |_| [0.3, 0.5, -0.2],
+            surface,
+            asked: Vec::new(),
+            log_scale: Some(|f| f[Y]),
+        };
+        let poly = asymmetric();
+        let answers = answer(&mut model, &[ask(poly, false), ask(poly, true)], None).unwrap();
+        let decoded = decoded([0.3, 0.5, -0.2]);
+        let plain = decoded * f64::from(poly.to_f32()[Y]).exp();
+        let mirrored = decoded * f64::from(poly.mirrored().to_f32()[Y]).exp() * MIRROR;
+        assert_eq!(answers.local[0], surface.apply(&poly, plain));
+        assert_eq!(answers.local[1], surface.apply(&poly, mirrored));
+        assert!((plain.length() / decoded.length() - (0.1f64 + 0.1).exp()).abs() < 1e-6);
+        // Without a scale net the exits are the decoder's, bit for bit.
+        model.log_scale = None;
+        let unscaled = answer(&mut model, &[ask(poly, false)], None).unwrap();
+        assert_eq!(unscaled.local[0], surface.apply(&poly, decoded));
+    }
+
+    #[test]
     fn clamping_touches_only_the_coefficients_of_the_asked_cubic_and_flags_the_rows() {
         // The range of the coefficient of y (odd under the mirror) is one-sided,
         // so clamping the query's cubic before mirroring it would differ from
@@ -248,6 +302,7 @@ mod tests {
             exit: |_| [0.0; 3],
             surface: SurfaceSteps::default(),
             asked: Vec::new(),
+            log_scale: None,
         };
         let mut range = vec![(-1.0f32, 1.0f32); N_COEFFS];
         range[Y] = (0.0, 1.0);

@@ -4,7 +4,10 @@
 //! features and the absorption net into the absorption probability; per sample,
 //! the decoder maps (latent, z ~ N(0, I4)) to an exit point in the scaled
 //! incident frame, which is then pulled onto the descriptor's P = 0 by the
-//! model's [`SurfaceSteps`]. [`BssrdfModel`] runs both halves on batches,
+//! model's [`SurfaceSteps`]. Where the model has a scale net
+//! (jax_train/scale.py), each decoded exit is first scaled about the entry by
+//! exp(log_scale): the decoder's per-config scale is off by ~6% rms, and the
+//! scale net's estimate errs otherwise. [`BssrdfModel`] runs both halves on batches,
 //! writing into the caller's buffers; [`NativeBackend`] (hand-rolled MLP) and
 //! [`OrtBackend`] (ONNX Runtime) implement it from the same artifact, and
 //! [`ask`] runs the whole sequence for a batch of queries.
@@ -32,11 +35,17 @@ pub trait BssrdfModel: Send {
     fn shade(&mut self, features: &[f32], latent: &mut [f32], absorption: &mut [f32]) -> Result<()>;
     /// latent [B, 64], z [B, 4] -> exit [B, 3] in the scaled incident frame.
     fn decode(&mut self, latent: &[f32], z: &[f32], exit: &mut [f32]) -> Result<()>;
+    /// Whether the model has a scale net ([`BssrdfModel::log_scale`]).
+    fn rescales(&self) -> bool;
+    /// features [B, 23] (raw), their latent [B, 64] -> log_scale [B]: each
+    /// decoded exit of the row is scaled by exp(log_scale) about the entry.
+    /// Zeros without a scale net.
+    fn log_scale(&mut self, features: &[f32], latent: &[f32], log_scale: &mut [f32]) -> Result<()>;
     /// The steps that pull each decoded exit onto the descriptor's P = 0,
     /// which the caller applies (it holds the polynomials).
     fn surface(&self) -> SurfaceSteps;
     fn name(&self) -> &'static str;
-    /// Multiply-adds of one `shade` row and of one `decode` row.
+    /// Multiply-adds of one `shade` row (scale net included) and of one `decode` row.
     fn macs(&self) -> [usize; 2];
 }
 
@@ -73,10 +82,13 @@ pub struct NativeBackend {
     feature_net: Mlp,
     absorption_net: Mlp,
     decoder: Mlp,
+    scale_net: Option<Mlp>,
     surface: SurfaceSteps,
     isa: Isa,
     /// [latent | z] rows assembled for the decoder; grows, never shrinks.
     decoder_input: Vec<f32>,
+    /// [features | latent] rows assembled for the scale net; grows, never shrinks.
+    scale_input: Vec<f32>,
 }
 
 impl NativeBackend {
@@ -87,14 +99,16 @@ impl NativeBackend {
 
     /// Reads the networks of an opened model.
     pub fn new(files: &ModelFiles) -> Result<Self> {
-        let (feature_net, absorption_net, decoder) = files.networks()?;
+        let nets = files.networks()?;
         Ok(NativeBackend {
-            feature_net,
-            absorption_net,
-            decoder,
+            feature_net: nets.feature_net,
+            absorption_net: nets.absorption_net,
+            decoder: nets.decoder,
+            scale_net: nets.scale_net,
             surface: files.metadata.surface,
             isa: Isa::detect(),
             decoder_input: Vec::new(),
+            scale_input: Vec::new(),
         })
     }
 
@@ -136,6 +150,35 @@ impl BssrdfModel for NativeBackend {
         Ok(())
     }
 
+    fn rescales(&self) -> bool {
+        self.scale_net.is_some()
+    }
+
+    fn log_scale(&mut self, features: &[f32], latent: &[f32], log_scale: &mut [f32]) -> Result<()> {
+        let rows = log_scale.len();
+        check_features(features, rows)?;
+        check_len("latent", latent.len(), rows, LATENT)?;
+        let Some(net) = &self.scale_net else {
+            log_scale.fill(0.0);
+            return Ok(());
+        };
+        let width = FEATURES.len() + LATENT;
+        if self.scale_input.len() < rows * width {
+            self.scale_input.resize(rows * width, 0.0);
+        }
+        for ((row, f), l) in self
+            .scale_input
+            .chunks_exact_mut(width)
+            .zip(features.chunks_exact(FEATURES.len()))
+            .zip(latent.chunks_exact(LATENT))
+        {
+            row[..FEATURES.len()].copy_from_slice(f);
+            row[FEATURES.len()..].copy_from_slice(l);
+        }
+        net.forward(self.isa, &self.scale_input[..rows * width], log_scale);
+        Ok(())
+    }
+
     fn surface(&self) -> SurfaceSteps {
         self.surface
     }
@@ -146,7 +189,7 @@ impl BssrdfModel for NativeBackend {
 
     fn macs(&self) -> [usize; 2] {
         [
-            self.feature_net.macs() + self.absorption_net.macs(),
+            self.feature_net.macs() + self.absorption_net.macs() + self.scale_net.as_ref().map_or(0, Mlp::macs),
             self.decoder.macs(),
         ]
     }
@@ -156,25 +199,34 @@ impl BssrdfModel for NativeBackend {
 pub struct OrtBackend {
     features: OrtGraph,
     decoder: OrtGraph,
+    scale: Option<OrtGraph>,
     surface: SurfaceSteps,
     macs: [usize; 2],
 }
 
 impl OrtBackend {
-    /// Loads both graphs of the model in `dir` with `threads` intra-op threads each.
+    /// Loads the graphs of the model in `dir` with `threads` intra-op threads each.
     pub fn load(dir: &Path, threads: usize) -> Result<Self> {
         Self::new(&ModelFiles::open(dir)?, threads)
     }
 
-    /// Loads both graphs of an opened model with `threads` intra-op threads each.
+    /// Loads the graphs of an opened model with `threads` intra-op threads each.
     pub fn new(files: &ModelFiles, threads: usize) -> Result<Self> {
         // Reading the networks also checks that the graphs hold what model.json names.
-        let (feature_net, absorption_net, decoder) = files.networks()?;
+        let nets = files.networks()?;
+        let scale = files
+            .scale_graph()
+            .map(|path| OrtGraph::load(&path, threads))
+            .transpose()?;
         Ok(OrtBackend {
             features: OrtGraph::load(&files.features_graph(), threads)?,
             decoder: OrtGraph::load(&files.decoder_graph(), threads)?,
+            scale,
             surface: files.metadata.surface,
-            macs: [feature_net.macs() + absorption_net.macs(), decoder.macs()],
+            macs: [
+                nets.feature_net.macs() + nets.absorption_net.macs() + nets.scale_net.as_ref().map_or(0, Mlp::macs),
+                nets.decoder.macs(),
+            ],
         })
     }
 }
@@ -207,6 +259,28 @@ impl BssrdfModel for OrtBackend {
             &[("latent", latent, LATENT), ("z", z, Z)],
             &mut [("exit", exit, EXIT)],
         )
+    }
+
+    fn rescales(&self) -> bool {
+        self.scale.is_some()
+    }
+
+    fn log_scale(&mut self, features: &[f32], latent: &[f32], log_scale: &mut [f32]) -> Result<()> {
+        let rows = log_scale.len();
+        check_features(features, rows)?;
+        check_len("latent", latent.len(), rows, LATENT)?;
+        match &mut self.scale {
+            Some(graph) if rows > 0 => graph.run(
+                rows,
+                &[("features", features, FEATURES.len()), ("latent", latent, LATENT)],
+                &mut [("log_scale", log_scale, 1)],
+            ),
+            Some(_) => Ok(()),
+            None => {
+                log_scale.fill(0.0);
+                Ok(())
+            }
+        }
     }
 
     fn surface(&self) -> SurfaceSteps {

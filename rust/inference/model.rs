@@ -1,6 +1,7 @@
 //! The shipped model artifact: `model.json` (written by jax_train/export.py)
-//! beside `features.onnx` and `decoder.onnx`. The metadata is checked against
-//! what this build expects before anything runs.
+//! beside `features.onnx` and `decoder.onnx`, and `scale.onnx` where
+//! jax_train/scale.py added a scale net. The metadata is checked against what
+//! this build expects before anything runs.
 
 use std::path::{Path, PathBuf};
 
@@ -60,6 +61,8 @@ pub struct Graph {
 pub struct Graphs {
     pub features: Graph,
     pub decoder: Graph,
+    /// The scale net's graph (absent: the decoder's exits are not rescaled).
+    pub scale: Option<Graph>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -80,6 +83,18 @@ struct Networks {
     feature_net: Network,
     absorption_net: Network,
     decoder: Network,
+    scale_net: Option<Network>,
+}
+
+/// The model's networks as the native backend runs them, the input
+/// standardisation and output de-standardisation folded into their end layers.
+pub struct Nets {
+    pub feature_net: Mlp,
+    pub absorption_net: Mlp,
+    pub decoder: Mlp,
+    /// [raw features (23) | latent (64)] -> log of the factor that scales a
+    /// decoded exit about the entry (jax_train/scale.py), where the model has one.
+    pub scale_net: Option<Mlp>,
 }
 
 /// How decoded exits are pulled onto P = 0 before projection onto the mesh
@@ -161,6 +176,9 @@ impl ModelFiles {
                 metadata.latent_features, metadata.latent_z
             ));
         }
+        if metadata.graphs.scale.is_some() != metadata.networks.scale_net.is_some() {
+            return mismatch("graphs.scale and networks.scale_net must come together".into());
+        }
         let surface = metadata.surface;
         if surface.steps > MAX_SURFACE_STEPS
             || !(surface.damping.is_finite() && surface.damping > 0.0)
@@ -197,19 +215,23 @@ impl ModelFiles {
         self.dir.join(&self.metadata.graphs.decoder.file)
     }
 
-    /// The three networks with the standardisation folded in, weights read
-    /// from the ONNX initializers: (feature net, absorption net, decoder).
-    pub fn networks(&self) -> Result<(Mlp, Mlp, Mlp)> {
+    pub fn scale_graph(&self) -> Option<PathBuf> {
+        self.metadata.graphs.scale.as_ref().map(|g| self.dir.join(&g.file))
+    }
+
+    /// The networks with the standardisation folded in, weights read from
+    /// the ONNX initializers.
+    pub fn networks(&self) -> Result<Nets> {
         let features_path = self.features_graph();
         let decoder_path = self.decoder_graph();
+        let scale_path = self.scale_graph();
         let features = read_tensors(&features_path)?;
         let decoder = read_tensors(&decoder_path)?;
-        let tensors = |graph: &str| {
-            if graph == "decoder" {
-                (&decoder, &decoder_path)
-            } else {
-                (&features, &features_path)
-            }
+        let scale = scale_path.as_deref().map(read_tensors).transpose()?.unwrap_or_default();
+        let tensors = |graph: &str| match (graph, &scale_path) {
+            ("decoder", _) => (&decoder, &decoder_path),
+            ("scale", Some(path)) => (&scale, path),
+            _ => (&features, &features_path),
         };
         let get = |graph: &str, name: &str| -> Result<&Tensor> {
             let (map, path) = tensors(graph);
@@ -271,6 +293,22 @@ impl ModelFiles {
             get("features", &s.features.initializers.std)?,
         );
         feature_net.layers[0].fold_input_standardisation(&mean.data, &std.data);
+        let scale_net = match &self.metadata.networks.scale_net {
+            Some(n) => {
+                // Input [features | latent]; the scale graph standardises the
+                // features with its own copy of the statistics, the latent not at all.
+                let mut net = network(n, FEATURES.len() + LATENT, 1)?;
+                let (mean, std) = (
+                    get("scale", &s.features.initializers.mean)?,
+                    get("scale", &s.features.initializers.std)?,
+                );
+                let mean: Vec<f32> = mean.data.iter().copied().chain([0.0; LATENT]).collect();
+                let std: Vec<f32> = std.data.iter().copied().chain([1.0; LATENT]).collect();
+                net.layers[0].fold_input_standardisation(&mean, &std);
+                Some(net)
+            }
+            None => None,
+        };
         let (mean, std) = (
             get("decoder", &s.exit.initializers.mean)?,
             get("decoder", &s.exit.initializers.std)?,
@@ -280,6 +318,11 @@ impl ModelFiles {
             .last_mut()
             .expect("non-empty")
             .fold_output_destandardisation(&mean.data, &std.data);
-        Ok((feature_net, absorption_net, decoder_net))
+        Ok(Nets {
+            feature_net,
+            absorption_net,
+            decoder: decoder_net,
+            scale_net,
+        })
     }
 }

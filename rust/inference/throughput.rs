@@ -49,6 +49,7 @@ pub struct Batch {
     features: Vec<f32>,
     latent: Vec<f32>,
     absorption: Vec<f32>,
+    log_scale: Vec<f32>,
     z: Vec<f32>,
     latent_per_sample: Vec<f32>,
     exit: Vec<f32>,
@@ -69,16 +70,21 @@ impl Batch {
                 .collect(),
             latent: vec![0.0; points * LATENT],
             absorption: vec![0.0; points],
+            log_scale: vec![0.0; points],
             z: (0..samples * Z).map(|_| rng.random_range(-2.0..2.0)).collect(),
             latent_per_sample: vec![0.0; samples * LATENT],
             exit: vec![0.0; samples * EXIT],
         }
     }
 
-    /// One batch through the model: shade the points, then decode every sample
-    /// with its point's latent features.
+    /// One batch through the model: shade the points (and run the scale net
+    /// where the model has one), then decode every sample with its point's
+    /// latent features.
     pub fn run(&mut self, model: &mut dyn BssrdfModel) -> Result<()> {
         model.shade(&self.features, &mut self.latent, &mut self.absorption)?;
+        if model.rescales() {
+            model.log_scale(&self.features, &self.latent, &mut self.log_scale)?;
+        }
         let repeat = self.samples.div_ceil(self.points);
         for (s, row) in self.latent_per_sample.chunks_exact_mut(LATENT).enumerate() {
             let p = s / repeat;
