@@ -31,7 +31,7 @@ there (a rerun resumes after the last finished one):
    validation split by least squares (noise in s_tracer averages out).
 
 Then ``scale.onnx`` (``features`` [B, 23] raw and ``latent`` [B, 64] ->
-``log_scale`` [B, 1], w folded into the last layer) is traced with jax2onnx, checked against JAX on
+``log_scale`` [B, 1], w folded into the last layer, clipped to +-``--bound``) is traced with jax2onnx, checked against JAX on
 10 000 inputs, added to ``--model``'s ``model.json`` (``graphs.scale``,
 ``networks.scale_net``, ``scale``) with its parity rows in ``parity.npz``,
 and the files are replaced only after :func:`export.read_metadata` accepts
@@ -65,6 +65,10 @@ from jax_train import train as train_lib  # noqa: E402
 
 SCALE_FILE = export_lib.SCALE_FILE
 NET = "scale_net"
+#: |log_scale| is clipped to this by default (factors 0.61 to 1.65): all but 392 of the
+#: shipped net's corrections on data/v4's 1 048 064 configs lie within it, and a ReLU net far
+#: from its data extrapolates linearly (features at +-3 std drawn independently reach -10).
+BOUND = 0.5
 
 
 class Fit(NamedTuple):
@@ -248,24 +252,26 @@ def student_inputs(standardised: jax.Array, latent: jax.Array) -> jax.Array:
     return jnp.concatenate([standardised, latent], axis=-1)
 
 
-def scale_fn(arrays: dict[str, np.ndarray]):
+def scale_fn(arrays: dict[str, np.ndarray], bound: float):
     """``(features [B, 23] raw, latent [B, 64]) -> log_scale [B, 1]`` with captured constants
-    (the exported graph)."""
+    (the exported graph), clipped to +-bound."""
     layers = arrays_to_layers(arrays)
 
     def fn(features, latent):
         x = train_lib.standardize(features, arrays["features.mean"], arrays["features.std"])
-        return apply_net(layers, student_inputs(x, latent))[:, None]
+        return jnp.clip(apply_net(layers, student_inputs(x, latent))[:, None], -bound, bound)
 
     return fn
 
 
 def train_scale(
     model: Path, data: Path, work: Path, teacher: Fit, student: Fit, samples: int, min_exits: int, seed: int,
-    progress: bool = True,
+    progress: bool = True, bound: float = BOUND,
 ) -> tuple[dict[str, np.ndarray], dict]:
     """Runs (or resumes) the three phases; returns the student's named arrays (w folded in,
     with the standardisation) and the numbers that go into model.json's ``scale``."""
+    if not 0 < bound < float("inf"):
+        raise export_lib.ExportError(f"--bound {bound}: want a positive finite clip")
     meta, params, stats = export_lib.load_exported(model)
     steps = int(meta.get("surface", {}).get("steps", 0))
     work.mkdir(parents=True, exist_ok=True)
@@ -276,16 +282,17 @@ def train_scale(
     made_from = {
         "targets": json.dumps({"manifest": data_lib.read_manifest(data)[1], "model": vae, "samples": samples,
                                "seed": seed}),  # fmt: skip
-        "teacher": json.dumps({"fit": teacher._asdict(), "min_exits": min_exits}),
-        "student": json.dumps({"fit": student._asdict()}),
     }
+    made_from["teacher"] = json.dumps({"fit": teacher._asdict(), "min_exits": min_exits,
+                                       "targets": made_from["targets"]})  # fmt: skip
+    made_from["student"] = json.dumps({"fit": student._asdict(), "teacher": made_from["teacher"]})
 
     def load(phase: str) -> dict[str, np.ndarray]:
         path = work / f"{phase}.npz"
         arrays = dict(np.load(path))
         if str(arrays.pop("made_from", "")) != made_from[phase]:
             raise data_lib.DataError(
-                f"{path}: made from other inputs than {made_from[phase]} (another data set, model or "
+                f"{path}: made from other inputs than this run's (another data set, model or "
                 "setting); delete it to redo the phase"
             )
         return arrays
@@ -335,6 +342,7 @@ def train_scale(
     }
     numbers = {
         "weight": w,
+        "bound": bound,
         "data_manifest_sha256": sha,
         "model_samples": samples,
         "min_exits": min_exits,
@@ -346,7 +354,7 @@ def train_scale(
             "note": "rms of log mean |exit| against the configs' tracer exits, which carry their own noise",
             "model_rms": rms(residual[valid]),
             "teacher_rms": rms((s_teacher - t["s_tracer"])[valid]),
-            "corrected_rms": rms((w * correction - residual)[valid]),
+            "corrected_rms": rms((np.clip(w * correction, -bound, bound) - residual)[valid]),
         },
     }
     return arrays, numbers
@@ -362,13 +370,14 @@ def install(model: Path, arrays: dict[str, np.ndarray], numbers: dict) -> dict:
 
     meta, params, stats = export_lib.load_exported(model)
     config = model_lib.ModelConfig.from_json(meta["model"])
-    fn = jax.jit(scale_fn(arrays))
+    bound = numbers["bound"]
+    fn = jax.jit(scale_fn(arrays, bound))
     s = meta["standardization"]["features"]
     latent_fn = jax.jit(
         lambda f: model_lib.feature_net(params, train_lib.standardize(f, stats.feature_mean, stats.feature_std))
     )
     proto = export_lib.trace_named(
-        "scale", scale_fn, arrays, [("B", config.num_features), ("B", config.feature_dim)],
+        "scale", lambda a: scale_fn(a, bound), arrays, [("B", config.num_features), ("B", config.feature_dim)],
         ["features", "latent"], ["log_scale"],
     )
     tmp = model / f".scale-tmp-{os.getpid()}"
@@ -422,6 +431,7 @@ def install(model: Path, arrays: dict[str, np.ndarray], numbers: dict) -> dict:
         meta["scale"] = {
             "op": "exit *= exp(log_scale) (scale.onnx of the features as asked and their latent) after "
             "decoder.onnx, before the surface steps",
+            "bound_op": "log_scale = clip(scale_net(...), -bound, bound), in the graph",
             **numbers,
             "onnxruntime_max_abs_diff": diff,
         }
@@ -457,6 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--teacher-steps", type=int, default=30_000)
     p.add_argument("--student", type=_widths, default=(128, 128), help="student (shipped) hidden widths")
     p.add_argument("--student-steps", type=int, default=40_000)
+    p.add_argument("--bound", type=float, default=BOUND, help="clip of |log_scale|")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     a = p.parse_args(argv)
@@ -465,7 +476,7 @@ def main(argv: list[str] | None = None) -> int:
         arrays, numbers = train_scale(
             a.model, a.data, a.work,
             Fit(a.teacher, a.teacher_steps, seed=a.seed), Fit(a.student, a.student_steps, seed=a.seed),
-            a.samples, a.min_exits, a.seed, not a.no_progress,
+            a.samples, a.min_exits, a.seed, not a.no_progress, a.bound,
         )
         install(a.model, arrays, numbers)
     except (data_lib.DataError, export_lib.ExportError, export_lib.ModelMismatchError) as e:

@@ -273,6 +273,19 @@ fn broken_models_are_clear_errors() {
         native.contains("scale_net") && ort.contains("scale_net"),
         "{native} / {ort}"
     );
+    // A scale net whose clip is not a bound.
+    let dir = model_copy("bound");
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("model.json")).unwrap()).unwrap();
+    meta["graphs"]["scale"] = serde_json::json!({"file": "scale.onnx"});
+    meta["networks"]["scale_net"] = meta["networks"]["decoder"].clone();
+    meta["scale"] = serde_json::json!({"bound": -1.0});
+    std::fs::write(dir.join("model.json"), meta.to_string()).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("scale.bound") && ort.contains("scale.bound"),
+        "{native} / {ort}"
+    );
 }
 
 #[test]

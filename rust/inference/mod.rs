@@ -83,6 +83,8 @@ pub struct NativeBackend {
     absorption_net: Mlp,
     decoder: Mlp,
     scale_net: Option<Mlp>,
+    /// |log_scale| clip (model.json `scale.bound`; the ONNX graph clips itself).
+    scale_bound: f32,
     surface: SurfaceSteps,
     isa: Isa,
     /// [latent | z] rows assembled for the decoder; grows, never shrinks.
@@ -105,6 +107,7 @@ impl NativeBackend {
             absorption_net: nets.absorption_net,
             decoder: nets.decoder,
             scale_net: nets.scale_net,
+            scale_bound: files.metadata.scale.map_or(0.0, |s| s.bound),
             surface: files.metadata.surface,
             isa: Isa::detect(),
             decoder_input: Vec::new(),
@@ -176,6 +179,8 @@ impl BssrdfModel for NativeBackend {
             row[FEATURES.len()..].copy_from_slice(l);
         }
         net.forward(self.isa, &self.scale_input[..rows * width], log_scale);
+        let bound = self.scale_bound;
+        log_scale.iter_mut().for_each(|s| *s = s.clamp(-bound, bound));
         Ok(())
     }
 

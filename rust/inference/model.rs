@@ -93,7 +93,8 @@ pub struct Nets {
     pub absorption_net: Mlp,
     pub decoder: Mlp,
     /// [raw features (23) | latent (64)] -> log of the factor that scales a
-    /// decoded exit about the entry (jax_train/scale.py), where the model has one.
+    /// decoded exit about the entry (jax_train/scale.py), before the clip to
+    /// +-`Scale::bound`, where the model has one.
     pub scale_net: Option<Mlp>,
 }
 
@@ -127,6 +128,13 @@ impl SurfaceSteps {
     }
 }
 
+/// model.json `scale`, beside a scale graph.
+#[derive(Clone, Copy, Debug, Deserialize)]
+pub struct Scale {
+    /// |log_scale| is clipped to this (scale.onnx does so itself).
+    pub bound: f32,
+}
+
 /// The parts of model.json that inference relies on.
 #[derive(Debug, Deserialize)]
 pub struct Metadata {
@@ -140,6 +148,7 @@ pub struct Metadata {
     networks: Networks,
     #[serde(default)]
     pub surface: SurfaceSteps,
+    pub scale: Option<Scale>,
 }
 
 /// A model directory: its metadata, validated.
@@ -176,8 +185,14 @@ impl ModelFiles {
                 metadata.latent_features, metadata.latent_z
             ));
         }
-        if metadata.graphs.scale.is_some() != metadata.networks.scale_net.is_some() {
-            return mismatch("graphs.scale and networks.scale_net must come together".into());
+        let has_scale = metadata.graphs.scale.is_some();
+        if has_scale != metadata.networks.scale_net.is_some() || has_scale != metadata.scale.is_some() {
+            return mismatch("graphs.scale, networks.scale_net and scale must come together".into());
+        }
+        if let Some(scale) = metadata.scale {
+            if !(scale.bound.is_finite() && scale.bound > 0.0) {
+                return mismatch(format!("scale.bound {}: want a positive finite bound", scale.bound));
+            }
         }
         let surface = metadata.surface;
         if surface.steps > MAX_SURFACE_STEPS

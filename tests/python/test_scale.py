@@ -29,6 +29,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 SPEC = synthetic.SyntheticSpec(shards=2, configs_per_shard=128, exits_per_config=8, radius=2.0)
 TEACHER = scale_lib.Fit((16,), 300, batch=128, lr=3e-3)
 STUDENT = scale_lib.Fit((16, 16), 1500, batch=128, lr=3e-3)
+BOUND = 3.0
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +46,10 @@ def scaled(tmp_path_factory):
     )
     export_lib.export(root / "run" / "checkpoint.npz", root / "plain")
     shutil.copytree(root / "plain", root / "models")
+    # The model is off by more than the shipped clip allows: a wider one.
     arrays, numbers = scale_lib.train_scale(
-        root / "models", data, root / "work", TEACHER, STUDENT, samples=64, min_exits=4, seed=0, progress=False
+        root / "models", data, root / "work", TEACHER, STUDENT, samples=64, min_exits=4, seed=0, progress=False,
+        bound=BOUND,
     )
     meta = scale_lib.install(root / "models", arrays, numbers)
     return {"root": root, "data": data, "models": root / "models", "plain": root / "plain",
@@ -113,6 +116,13 @@ def test_install_writes_a_graph_that_onnxruntime_and_jax_agree_on(scaled):
     folded = scaled["arrays"][f"{scale_lib.NET}.2.bias"]
     student = np.load(scaled["root"] / "work" / "student.npz")[f"{scale_lib.NET}.2.bias"]  # unfolded
     np.testing.assert_allclose(folded, student * meta["scale"]["weight"], rtol=1e-6)
+    # Far outside the training features the net extrapolates; the graph clips it.
+    far = (parity["features"] * 100).astype(np.float32)
+    (latent,) = ort.InferenceSession(
+        str(models / export_lib.FEATURES_FILE), providers=["CPUExecutionProvider"]
+    ).run(["latent"], {"features": far})
+    (clipped,) = session.run(["log_scale"], {"features": far, "latent": latent})
+    assert np.abs(clipped).max() == pytest.approx(BOUND) and meta["scale"]["bound"] == BOUND
     # The round trip rebuilds the scale net from the initializers.
     _, params, _ = export_lib.load_exported(models)
     assert len(params[scale_lib.NET]) == 3
@@ -122,7 +132,8 @@ def test_a_rerun_resumes_from_the_phases_files(scaled, tmp_path):
     work = scaled["root"] / "work"
     stamps = {p.name: p.stat().st_mtime_ns for p in work.iterdir()}
     arrays, numbers = scale_lib.train_scale(
-        scaled["plain"], scaled["data"], work, TEACHER, STUDENT, samples=64, min_exits=4, seed=0, progress=False
+        scaled["plain"], scaled["data"], work, TEACHER, STUDENT, samples=64, min_exits=4, seed=0, progress=False,
+        bound=BOUND,
     )
     assert {p.name: p.stat().st_mtime_ns for p in work.iterdir()} == stamps
     assert numbers == scaled["numbers"]
@@ -135,13 +146,13 @@ def test_targets_of_another_data_set_are_refused(scaled, tmp_path):
     shutil.copytree(scaled["root"] / "work", work)
     other = synthetic.write_dataset(tmp_path / "other", SPEC._replace(seed=5))
     with pytest.raises(data_lib.DataError, match="targets.npz: made from other inputs"):
-        scale_lib.train_scale(scaled["plain"], other, work, TEACHER, STUDENT, 64, 4, 0, progress=False)
+        scale_lib.train_scale(scaled["plain"], other, work, TEACHER, STUDENT, 64, 4, 0, False, BOUND)
     # Another student setting: the targets and the teacher stand, the student is refused.
     work = tmp_path / "work2"
     shutil.copytree(scaled["root"] / "work", work)
     wider = STUDENT._replace(widths=(32, 32))
     with pytest.raises(data_lib.DataError, match="student.npz: made from other inputs"):
-        scale_lib.train_scale(scaled["plain"], scaled["data"], work, TEACHER, wider, 64, 4, 0, progress=False)
+        scale_lib.train_scale(scaled["plain"], scaled["data"], work, TEACHER, wider, 64, 4, 0, False, BOUND)
 
 
 def test_a_scale_graph_without_its_file_is_refused(scaled, tmp_path):
