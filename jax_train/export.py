@@ -465,6 +465,23 @@ def read_metadata(model_dir: str | Path) -> dict:
             )
         return value
 
+    has_scale = ["scale" in meta["graphs"], "scale_net" in meta["networks"], "scale" in meta]
+    if any(has_scale) and not all(has_scale):
+        raise ModelMismatchError(
+            f"{meta_path}: graphs.scale, networks.scale_net and scale must come together (have {has_scale})"
+        )
+    if all(has_scale):
+        bound = meta["scale"].get("bound")
+        if not (isinstance(bound, (int, float)) and 0 < bound < math.inf):
+            raise ModelMismatchError(f"{meta_path}: scale.bound {bound!r}; want a positive finite number")
+        for key in ("mean", "std"):
+            want = np.asarray(meta["standardization"]["features"][key], np.float32)
+            have = initializers["scale"].get(f"features.{key}")
+            if have is None or not np.array_equal(have, want):
+                raise ModelMismatchError(
+                    f"{model_dir / meta['graphs']['scale']['file']}: features.{key} differs from "
+                    f"standardization.features.{key} in {METADATA_FILE}"
+                )
     for net, info in meta["networks"].items():
         for layer in info["layers"]:
             check(info["graph"], layer["weight"], layer["weight_shape"])
@@ -488,7 +505,8 @@ def load_exported(model_dir: str | Path) -> tuple[dict, model_lib.Params, data_l
     is sufficient.
 
     Returns:
-      (metadata, params of feature_net / absorption_net / decoder, standardisation).
+      (metadata, params of every network model.json lists (feature_net, absorption_net,
+      decoder, and scale_net where jax_train/scale.py added one), standardisation).
     """
     from onnx import numpy_helper
     import onnx

@@ -31,8 +31,9 @@ there (a rerun resumes after the last finished one):
    validation split by least squares (noise in s_tracer averages out).
 
 Then ``scale.onnx`` (``features`` [B, 23] raw and ``latent`` [B, 64] ->
-``log_scale`` [B, 1], w folded into the last layer, clipped to +-``--bound``) is traced with jax2onnx, checked against JAX on
-10 000 inputs, added to ``--model``'s ``model.json`` (``graphs.scale``,
+``log_scale`` [B, 1], w folded into the last layer, clipped to
++-``--bound``) is traced with jax2onnx, checked against JAX on 10 000
+inputs, added to ``--model``'s ``model.json`` (``graphs.scale``,
 ``networks.scale_net``, ``scale``) with its parity rows in ``parity.npz``,
 and the files are replaced only after :func:`export.read_metadata` accepts
 the new folder.
@@ -281,7 +282,7 @@ def train_scale(
     ).hexdigest()
     made_from = {
         "targets": json.dumps({"manifest": data_lib.read_manifest(data)[1], "model": vae, "samples": samples,
-                               "seed": seed}),  # fmt: skip
+                               "seed": seed, "surface_steps": steps}),  # fmt: skip
     }
     made_from["teacher"] = json.dumps({"fit": teacher._asdict(), "min_exits": min_exits,
                                        "targets": made_from["targets"]})  # fmt: skip

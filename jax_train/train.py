@@ -722,6 +722,8 @@ def init_source(
         from jax_train import export as export_lib  # export imports this module
 
         meta, params, source_stats = export_lib.load_exported(path)
+        # The VAE's networks only: a scale net (jax_train/scale.py) corrects one decoder.
+        params = {net: params[net] for net in model_lib.NET_NAMES if net in params}
         params = {**params, "encoder": model_lib.init_params(seed, model)["encoder"]}
         kind, step, source = "model", meta["training"]["steps"], {**meta["training"], "model": meta["model"]}
     else:

@@ -7,7 +7,7 @@
 //! model's [`SurfaceSteps`]. Where the model has a scale net
 //! (jax_train/scale.py), each decoded exit is first scaled about the entry by
 //! exp(log_scale): the decoder's per-config scale is off by ~6% rms, and the
-//! scale net's estimate errs otherwise. [`BssrdfModel`] runs both halves on batches,
+//! scale net's estimate errs otherwise. [`BssrdfModel`] runs them on batches,
 //! writing into the caller's buffers; [`NativeBackend`] (hand-rolled MLP) and
 //! [`OrtBackend`] (ONNX Runtime) implement it from the same artifact, and
 //! [`ask`] runs the whole sequence for a batch of queries.

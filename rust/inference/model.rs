@@ -299,13 +299,26 @@ impl ModelFiles {
             }
             Ok(Mlp { layers })
         };
+        // A standardisation vector of `len` values: a shorter one would index out of bounds in the fold.
+        let vector = |graph: &str, name: &str, len: usize| -> Result<&Tensor> {
+            let t = get(graph, name)?;
+            if t.data.len() == len {
+                Ok(t)
+            } else {
+                let (_, path) = tensors(graph);
+                Err(Error::parse(
+                    path,
+                    format!("'{name}' has shape {:?}; expected [{len}]", t.dims),
+                ))
+            }
+        };
         let mut feature_net = network(&self.metadata.networks.feature_net, FEATURES.len(), LATENT)?;
         let absorption_net = network(&self.metadata.networks.absorption_net, LATENT, 1)?;
         let mut decoder_net = network(&self.metadata.networks.decoder, LATENT + Z, EXIT)?;
         let s = &self.metadata.standardization;
         let (mean, std) = (
-            get("features", &s.features.initializers.mean)?,
-            get("features", &s.features.initializers.std)?,
+            vector("features", &s.features.initializers.mean, FEATURES.len())?,
+            vector("features", &s.features.initializers.std, FEATURES.len())?,
         );
         feature_net.layers[0].fold_input_standardisation(&mean.data, &std.data);
         let scale_net = match &self.metadata.networks.scale_net {
@@ -314,8 +327,8 @@ impl ModelFiles {
                 // features with its own copy of the statistics, the latent not at all.
                 let mut net = network(n, FEATURES.len() + LATENT, 1)?;
                 let (mean, std) = (
-                    get("scale", &s.features.initializers.mean)?,
-                    get("scale", &s.features.initializers.std)?,
+                    vector("scale", &s.features.initializers.mean, FEATURES.len())?,
+                    vector("scale", &s.features.initializers.std, FEATURES.len())?,
                 );
                 let mean: Vec<f32> = mean.data.iter().copied().chain([0.0; LATENT]).collect();
                 let std: Vec<f32> = std.data.iter().copied().chain([1.0; LATENT]).collect();
@@ -325,8 +338,8 @@ impl ModelFiles {
             None => None,
         };
         let (mean, std) = (
-            get("decoder", &s.exit.initializers.mean)?,
-            get("decoder", &s.exit.initializers.std)?,
+            vector("decoder", &s.exit.initializers.mean, EXIT)?,
+            vector("decoder", &s.exit.initializers.std, EXIT)?,
         );
         decoder_net
             .layers

@@ -15,9 +15,10 @@ use crate::error::Result;
 /// How a renderer uses the model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
-    /// Feature net, absorption net and decoder for every sample.
+    /// Feature net, absorption net (and scale net, where the model has one)
+    /// and decoder for every sample.
     Full,
-    /// Feature and absorption nets once per shading point, the decoder for
+    /// Feature and absorption (and scale) nets once per shading point, the decoder for
     /// [`SAMPLES_PER_POINT`] samples of it.
     Shared,
 }

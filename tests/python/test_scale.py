@@ -128,7 +128,7 @@ def test_install_writes_a_graph_that_onnxruntime_and_jax_agree_on(scaled):
     assert len(params[scale_lib.NET]) == 3
 
 
-def test_a_rerun_resumes_from_the_phases_files(scaled, tmp_path):
+def test_a_rerun_resumes_from_the_phases_files(scaled):
     work = scaled["root"] / "work"
     stamps = {p.name: p.stat().st_mtime_ns for p in work.iterdir()}
     arrays, numbers = scale_lib.train_scale(
@@ -169,3 +169,25 @@ def test_a_new_export_drops_the_old_models_scale_net(scaled, tmp_path):
     export_lib.export(scaled["root"] / "run" / "checkpoint.npz", models)
     assert not (models / scale_lib.SCALE_FILE).exists()
     assert "scale" not in json.loads((models / export_lib.METADATA_FILE).read_text())["graphs"]
+
+
+def test_metadata_without_the_whole_scale_entry_or_with_a_bad_bound_is_refused(scaled, tmp_path):
+    for name, edit, match in (
+        ("network", lambda m: m["networks"].pop(scale_lib.NET), "must come together"),
+        ("bound", lambda m: m["scale"].update(bound=-1.0), "scale.bound"),
+        ("stats", lambda m: m["standardization"]["features"]["std"].__setitem__(1, 9.0), "features.std"),
+    ):
+        models = tmp_path / name
+        shutil.copytree(scaled["models"], models)
+        meta = json.loads((models / export_lib.METADATA_FILE).read_text())
+        edit(meta)
+        (models / export_lib.METADATA_FILE).write_text(json.dumps(meta))
+        with pytest.raises(export_lib.ModelMismatchError, match=match):
+            export_lib.read_metadata(models)
+
+
+def test_a_run_started_from_a_model_with_a_scale_net_takes_the_vae_only(scaled):
+    meta = json.loads((scaled["models"] / export_lib.METADATA_FILE).read_text())
+    config = model_lib.ModelConfig.from_json(meta["model"])
+    params, _ = train_lib.init_source(scaled["models"], config, meta["training"]["manifest_sha256"], seed=0)
+    assert set(params) == set(model_lib.NET_NAMES)
