@@ -100,13 +100,10 @@ def model_scale_fn(params: model_lib.Params, stats: data_lib.Standardization, st
     def fn(features, key):
         x = train_lib.standardize(features, stats.feature_mean, stats.feature_std)
         latent = model_lib.feature_net(params, x)
-        b = features.shape[0]
-        z_dim = params["decoder"][0].weight.shape[0] - latent.shape[1]
-        z = jax.random.normal(key, (b * samples, z_dim), features.dtype)
-        repeat = lambda a: jnp.repeat(a, samples, axis=0)  # noqa: E731
-        exits = model_lib.decoder(params, repeat(latent), z) * stats.exit_std + stats.exit_mean
-        exits = model_lib.project_to_surface(repeat(features[:, : model_lib.NUM_COEFFICIENTS]), exits, steps)
-        return jnp.log(jnp.linalg.norm(exits, axis=1).reshape(b, samples).mean(axis=1))
+        coefficients = features[:, : model_lib.NUM_COEFFICIENTS]
+        exits = train_lib.prior_samples(params, latent, coefficients, key, samples, stats, steps)
+        exits = exits * stats.exit_std + stats.exit_mean  # [B, samples, 3], raw
+        return jnp.log(jnp.linalg.norm(exits, axis=-1).mean(axis=1))
 
     return fn
 
@@ -206,10 +203,15 @@ def fit(x: np.ndarray, y: np.ndarray, how: Fit, progress: bool = True, desc: str
     return layers
 
 
-def predict(layers: tuple[model_lib.Dense, ...], x: np.ndarray, block: int = 65536) -> np.ndarray:
-    """The net on all rows of ``x``, in blocks."""
-    fn = jax.jit(apply_net)
-    return np.concatenate([np.asarray(fn(layers, x[i : i + block])) for i in range(0, len(x), block)])
+def in_blocks(fn, x: np.ndarray, block: int = 65536) -> np.ndarray:
+    """``fn`` (jitted) on all rows of ``x``, ``block`` rows at a time."""
+    fn = jax.jit(fn)
+    return np.concatenate([np.asarray(fn(x[i : i + block])) for i in range(0, len(x), block)])
+
+
+def predict(layers: tuple[model_lib.Dense, ...], x: np.ndarray) -> np.ndarray:
+    """The net on all rows of ``x``."""
+    return in_blocks(lambda b: apply_net(layers, b), x)
 
 
 def shrink_weight(prediction: np.ndarray, residual: np.ndarray) -> float:
@@ -313,8 +315,7 @@ def train_scale(
         if bad:
             raise data_lib.DataError(f"{work / 'targets.npz'}: {bad} configs have a non-finite {name}")
     x = standardize(t["features"])
-    latent_of = jax.jit(lambda x: model_lib.feature_net(params, x))
-    latent = np.concatenate([np.asarray(latent_of(x[i : i + 65536])) for i in range(0, len(x), 65536)])
+    latent = in_blocks(lambda b: model_lib.feature_net(params, b), x)
     xl = np.asarray(student_inputs(x, latent))
     del latent
     train = t["split"] == data_lib.SPLIT_TRAIN
@@ -452,10 +453,6 @@ def install(model: Path, arrays: dict[str, np.ndarray], numbers: dict) -> dict:
     return meta
 
 
-def _widths(text: str) -> tuple[int, ...]:
-    return tuple(int(w) for w in text.split(","))
-
-
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -464,9 +461,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, required=True, help="folder for the phases' files (resumes from them)")
     p.add_argument("--samples", type=int, default=64, help="model exits per config for s_model")
     p.add_argument("--min-exits", type=int, default=32, help="tracer exits a config needs to teach")
-    p.add_argument("--teacher", type=_widths, default=(256, 256, 256), help="teacher hidden widths")
+    p.add_argument("--teacher", type=train_lib._widths, default=(256, 256, 256), help="teacher hidden widths")
     p.add_argument("--teacher-steps", type=int, default=30_000)
-    p.add_argument("--student", type=_widths, default=(128, 128), help="student (shipped) hidden widths")
+    p.add_argument("--student", type=train_lib._widths, default=(128, 128), help="student (shipped) hidden widths")
     p.add_argument("--student-steps", type=int, default=40_000)
     p.add_argument("--bound", type=float, default=BOUND, help="clip of |log_scale|")
     p.add_argument("--seed", type=int, default=0)

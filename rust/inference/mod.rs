@@ -25,8 +25,7 @@ use std::path::Path;
 use crate::dataset::FEATURES;
 use crate::error::{Error, Result};
 use mlp::Isa;
-pub use model::{ModelFiles, SurfaceSteps, EXIT, LATENT, Z};
-use native::Mlp;
+pub use model::{ModelFiles, Nets, SurfaceSteps, EXIT, LATENT, Z};
 use onnx_runtime::OrtGraph;
 
 /// The learned model, batched. Batch size B is implied by the output lengths.
@@ -77,12 +76,28 @@ fn check_len(name: &str, len: usize, rows: usize, width: usize) -> Result<()> {
     }
 }
 
+/// Rows [a | b] (`a` rows of `a_width`, as many of `b` of `b_width`) in
+/// `buffer`, which grows and never shrinks; returns the filled part.
+fn concat_rows<'a>(buffer: &'a mut Vec<f32>, a: &[f32], a_width: usize, b: &[f32], b_width: usize) -> &'a [f32] {
+    let width = a_width + b_width;
+    let len = a.len() / a_width * width;
+    if buffer.len() < len {
+        buffer.resize(len, 0.0);
+    }
+    for ((row, x), y) in buffer[..len]
+        .chunks_exact_mut(width)
+        .zip(a.chunks_exact(a_width))
+        .zip(b.chunks_exact(b_width))
+    {
+        row[..a_width].copy_from_slice(x);
+        row[a_width..].copy_from_slice(y);
+    }
+    &buffer[..len]
+}
+
 /// The hand-rolled backend.
 pub struct NativeBackend {
-    feature_net: Mlp,
-    absorption_net: Mlp,
-    decoder: Mlp,
-    scale_net: Option<Mlp>,
+    nets: Nets,
     /// |log_scale| clip (model.json `scale.bound`; the ONNX graph clips itself).
     scale_bound: f32,
     surface: SurfaceSteps,
@@ -103,10 +118,7 @@ impl NativeBackend {
     pub fn new(files: &ModelFiles) -> Result<Self> {
         let nets = files.networks()?;
         Ok(NativeBackend {
-            feature_net: nets.feature_net,
-            absorption_net: nets.absorption_net,
-            decoder: nets.decoder,
-            scale_net: nets.scale_net,
+            nets,
             scale_bound: files.metadata.scale.map_or(0.0, |s| s.bound),
             surface: files.metadata.surface,
             isa: Isa::detect(),
@@ -125,8 +137,8 @@ impl BssrdfModel for NativeBackend {
         let rows = absorption.len();
         check_features(features, rows)?;
         check_len("latent", latent.len(), rows, LATENT)?;
-        self.feature_net.forward(self.isa, features, latent);
-        self.absorption_net.forward(self.isa, latent, absorption);
+        self.nets.feature_net.forward(self.isa, features, latent);
+        self.nets.absorption_net.forward(self.isa, latent, absorption);
         Ok(())
     }
 
@@ -135,50 +147,25 @@ impl BssrdfModel for NativeBackend {
         check_len("exit", exit.len(), rows, EXIT)?;
         check_len("latent", latent.len(), rows, LATENT)?;
         check_len("z", z.len(), rows, Z)?;
-        let width = LATENT + Z;
-        if self.decoder_input.len() < rows * width {
-            self.decoder_input.resize(rows * width, 0.0);
-        }
-        for ((row, l), zz) in self
-            .decoder_input
-            .chunks_exact_mut(width)
-            .zip(latent.chunks_exact(LATENT))
-            .zip(z.chunks_exact(Z))
-        {
-            row[..LATENT].copy_from_slice(l);
-            row[LATENT..].copy_from_slice(zz);
-        }
-        self.decoder
-            .forward(self.isa, &self.decoder_input[..rows * width], exit);
+        let input = concat_rows(&mut self.decoder_input, latent, LATENT, z, Z);
+        self.nets.decoder.forward(self.isa, input, exit);
         Ok(())
     }
 
     fn rescales(&self) -> bool {
-        self.scale_net.is_some()
+        self.nets.scale_net.is_some()
     }
 
     fn log_scale(&mut self, features: &[f32], latent: &[f32], log_scale: &mut [f32]) -> Result<()> {
         let rows = log_scale.len();
         check_features(features, rows)?;
         check_len("latent", latent.len(), rows, LATENT)?;
-        let Some(net) = &self.scale_net else {
+        let Some(net) = &self.nets.scale_net else {
             log_scale.fill(0.0);
             return Ok(());
         };
-        let width = FEATURES.len() + LATENT;
-        if self.scale_input.len() < rows * width {
-            self.scale_input.resize(rows * width, 0.0);
-        }
-        for ((row, f), l) in self
-            .scale_input
-            .chunks_exact_mut(width)
-            .zip(features.chunks_exact(FEATURES.len()))
-            .zip(latent.chunks_exact(LATENT))
-        {
-            row[..FEATURES.len()].copy_from_slice(f);
-            row[FEATURES.len()..].copy_from_slice(l);
-        }
-        net.forward(self.isa, &self.scale_input[..rows * width], log_scale);
+        let input = concat_rows(&mut self.scale_input, features, FEATURES.len(), latent, LATENT);
+        net.forward(self.isa, input, log_scale);
         let bound = self.scale_bound;
         log_scale.iter_mut().for_each(|s| *s = s.clamp(-bound, bound));
         Ok(())
@@ -193,10 +180,7 @@ impl BssrdfModel for NativeBackend {
     }
 
     fn macs(&self) -> [usize; 2] {
-        [
-            self.feature_net.macs() + self.absorption_net.macs() + self.scale_net.as_ref().map_or(0, Mlp::macs),
-            self.decoder.macs(),
-        ]
+        self.nets.macs()
     }
 }
 
@@ -228,10 +212,7 @@ impl OrtBackend {
             decoder: OrtGraph::load(&files.decoder_graph(), threads)?,
             scale,
             surface: files.metadata.surface,
-            macs: [
-                nets.feature_net.macs() + nets.absorption_net.macs() + nets.scale_net.as_ref().map_or(0, Mlp::macs),
-                nets.decoder.macs(),
-            ],
+            macs: nets.macs(),
         })
     }
 }

@@ -98,6 +98,16 @@ pub struct Nets {
     pub scale_net: Option<Mlp>,
 }
 
+impl Nets {
+    /// Multiply-adds of one `shade` row (scale net included) and one `decode` row.
+    pub fn macs(&self) -> [usize; 2] {
+        [
+            self.feature_net.macs() + self.absorption_net.macs() + self.scale_net.as_ref().map_or(0, Mlp::macs),
+            self.decoder.macs(),
+        ]
+    }
+}
+
 /// How decoded exits are pulled onto P = 0 before projection onto the mesh
 /// (model.json `surface`; absent: none, the paper's decoder).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
