@@ -37,7 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 from common import ROOT, write_json
-from model_quality import SAMPLES, energy_distance, load_eval_set, mean_distance, params_sampler, tracer_halves
+from model_quality import SAMPLES, energy_distance, floored_configs, mean_distance, params_sampler
 
 sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
@@ -64,18 +64,13 @@ class Config(NamedTuple):
 def load_configs(data: Path, limit: int, frame: str) -> list[Config]:
     """The first `limit` configs that have 2 x SAMPLES tracer exits, with their (fixed) noise
     floors; refused where a checkpoint trained in ``frame`` cannot read their incident frame
-    (``load_eval_set``)."""
+    (``model_quality.load_eval_set``)."""
     configs = []
-    for n, (config, features, exits) in enumerate(load_eval_set(data, frame)):
-        if n >= limit:
-            break
-        halves = tracer_halves(exits)
-        if halves is not None:
-            trained, held_out = halves
-            spread = mean_distance(held_out, held_out)
-            floor = energy_distance(held_out, trained, spread)
-            features = np.asarray(features, np.float32)
-            configs.append(Config(config, features, trained.astype(np.float32), held_out, spread, floor))
+    for config, features, trained, held_out in floored_configs(data, frame, limit):
+        spread = mean_distance(held_out, held_out)
+        floor = energy_distance(held_out, trained, spread)
+        features = np.asarray(features, np.float32)
+        configs.append(Config(config, features, trained.astype(np.float32), held_out, spread, floor))
     return configs
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from common import write_json
-from model_quality import energy_distance, load_eval_set, mean_distance, tracer_halves
+from model_quality import energy_distance, floored_configs, mean_distance, ratio_rows
 
 
 def perturbations(b: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -43,25 +43,13 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
 
     distances: dict[str, list[float]] = {}
-    for n, (_, _, exits) in enumerate(load_eval_set(args.data)):
-        if n >= args.configs:
-            break
-        halves = tracer_halves(exits)
-        if halves is None:
-            continue
-        a, b = halves
+    for _, _, a, b in floored_configs(args.data, stop=args.configs):
         aa = mean_distance(a, a)
         for name, x in perturbations(b, rng).items():
             distances.setdefault(name, []).append(energy_distance(a, x, aa))
         print(f"\r{len(distances['unperturbed (noise floor)'])} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
-    floor = float(np.mean(distances["unperturbed (noise floor)"]))
-    rows = [{"perturbation": k, "configs": len(v), "energy_distance": float(np.mean(v)), "ratio": float(np.mean(v)) / floor}
-            for k, v in distances.items()]
-    print("| tracer exits | energy distance | ratio to the floor |")
-    print("|---|---|---|")
-    for r in rows:
-        print(f"| {r['perturbation']} | {r['energy_distance']:.4f} | {r['ratio']:.2f} |")
+    rows = ratio_rows(distances, "unperturbed (noise floor)", "perturbation")
     if args.out:
         write_json(args.out, {"configs": rows[0]["configs"], "rows": rows})
 

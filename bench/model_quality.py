@@ -66,6 +66,20 @@ def energy_distance(x: np.ndarray, y: np.ndarray, xx: float | None = None) -> fl
     return 2 * mean_distance(x, y) - xx - mean_distance(y, y)
 
 
+def ratio_rows(distances: dict[str, list[float]], floor: str, key: str) -> list[dict]:
+    """Per named set of exits, its configs' mean distance and that over the mean of ``floor``'s
+    (the noise floor), as rows ``{key: name, ...}``, printed as a Markdown table."""
+    floor_mean = float(np.mean(distances[floor]))
+    rows = [
+        {key: k, "configs": len(v), "energy_distance": float(np.mean(v)), "ratio": float(np.mean(v)) / floor_mean}
+        for k, v in distances.items()
+    ]
+    print(f"| {key} | energy distance | ratio to the floor |\n|---|---|---|")
+    for r in rows:
+        print(f"| {r[key]} | {r['energy_distance']:.4f} | {r['ratio']:.2f} |")
+    return rows
+
+
 def radius_90(exits: np.ndarray) -> float:
     """Spread of exits: the 90% quantile of their distance from the entry point (the frame's origin)."""
     return float(np.quantile(np.linalg.norm(exits, axis=1), 0.9))
@@ -105,6 +119,20 @@ def load_eval_set(data: Path, model_frame: str | None = None):
             config = dict(zip(columns, row))
             config["description"] = instances[int(config["instance"])]
             yield config, features[start], exits[start : start + count]
+
+
+def floored_configs(data: Path, model_frame: str | None = None, stop: int | None = None, start: int = 0, every: int = 1):
+    """``(config, features, a, b)`` of the configs n of :func:`load_eval_set` with start <= n < stop
+    and n % every == 0 that have the tracer exits a noise floor needs (:func:`tracer_halves`: a is
+    what a model is compared with, b the floor's second set)."""
+    for n, (config, features, exits) in enumerate(load_eval_set(data, model_frame)):
+        if stop is not None and n >= stop:
+            break
+        if n < start or n % every:
+            continue
+        halves = tracer_halves(exits)
+        if halves is not None:
+            yield config, features, *halves
 
 
 def surface_stepper(steps: int):
@@ -329,15 +357,7 @@ def main() -> None:
     trained_on = data_lib.training_instances(args.training_data) if args.training_data else None
 
     rows, shown, worst = [], [], []
-    for n, (config, features, exits) in enumerate(load_eval_set(args.data, model_frame)):
-        if args.configs is not None and n >= args.configs:
-            break
-        if n < args.start or n % args.every:
-            continue
-        halves = tracer_halves(exits)
-        if halves is None:
-            continue
-        a, b = halves
+    for config, features, a, b in floored_configs(args.data, model_frame, args.configs, args.start, args.every):
         z = rng.standard_normal((SAMPLES, latent_z)).astype(np.float32)
         model, absorption = sample(features, z)
         aa = mean_distance(a, a)

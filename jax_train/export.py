@@ -406,8 +406,9 @@ def read_metadata(model_dir: str | Path) -> dict:
 
     Checks the version, every graph's input/output names, order and shapes,
     and that every initializer named in ``networks`` and ``standardization``
-    exists in its graph with the recorded shape (float32), and that the
-    standardisation arrays equal the initializers.
+    exists in its graph with the recorded shape (float32), that the
+    standardisation arrays equal the initializers, and that a scale graph
+    clips to the ``scale.bound`` that the native backend reads.
 
     Raises:
       ModelMismatchError: naming the file and the entry that disagree.
@@ -425,7 +426,7 @@ def read_metadata(model_dir: str | Path) -> dict:
         raise ModelMismatchError(
             f"{meta_path}: version {meta.get('version')!r}; expected {METADATA_VERSION}"
         )
-    initializers = {}
+    initializers, clips = {}, {}  # clips: (min, max) input names of each graph's Clip nodes
     for graph, info in meta["graphs"].items():
         path = model_dir / info["file"]
         try:
@@ -450,6 +451,7 @@ def read_metadata(model_dir: str | Path) -> dict:
                     f"{path}: graph {kind} are {have}; {METADATA_FILE} says {info[kind]}"
                 )
         initializers[graph] = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
+        clips[graph] = [tuple(n.input[1:3]) for n in proto.graph.node if n.op_type == "Clip"]
 
     def check(graph: str, name: str, shape: list[int]) -> np.ndarray:
         file = meta["graphs"][graph]["file"]
@@ -474,6 +476,15 @@ def read_metadata(model_dir: str | Path) -> dict:
         bound = meta["scale"].get("bound")
         if not (isinstance(bound, (int, float)) and 0 < bound < math.inf):
             raise ModelMismatchError(f"{meta_path}: scale.bound {bound!r}; want a positive finite number")
+        # The graph clips for ORT and Python, model.json's bound for the native backend: one number.
+        clipped = [
+            tuple(float(initializers["scale"].get(name, np.nan)) for name in pair) for pair in clips["scale"]
+        ]
+        if clipped != [(float(np.float32(-bound)), float(np.float32(bound)))]:
+            raise ModelMismatchError(
+                f"{model_dir / meta['graphs']['scale']['file']}: the graph clips log_scale to {clipped}; "
+                f"{METADATA_FILE} says scale.bound {bound}"
+            )
         for key in ("mean", "std"):
             want = np.asarray(meta["standardization"]["features"][key], np.float32)
             have = initializers["scale"].get(f"features.{key}")

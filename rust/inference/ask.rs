@@ -101,17 +101,23 @@ pub fn answer(model: &mut dyn BssrdfModel, asks: &[Ask], range: Option<&[(f32, f
     let (mut latent, mut absorption, mut exit) = (vec![0.0; n * LATENT], vec![0.0; n], vec![0.0; n * EXIT]);
     model.shade(&features, &mut latent, &mut absorption)?;
     model.decode(&latent, &z, &mut exit)?;
-    let mut log_scale = vec![0.0; n];
-    if model.rescales() {
+    let log_scale = if model.rescales() {
+        let mut log_scale = vec![0.0; n];
         model.log_scale(&features, &latent, &mut log_scale)?;
-    }
+        Some(log_scale)
+    } else {
+        None
+    };
     let surface = model.surface();
     let local = exit
         .par_chunks_exact(EXIT)
         .zip(asks)
-        .zip(&log_scale)
-        .map(|((e, ask), &s)| {
-            let decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2])) * f64::from(s).exp();
+        .enumerate()
+        .map(|(i, (e, ask))| {
+            let mut decoded = DVec3::new(f64::from(e[0]), f64::from(e[1]), f64::from(e[2]));
+            if let Some(log_scale) = &log_scale {
+                decoded *= f64::from(log_scale[i]).exp();
+            }
             surface.apply(&ask.poly, if ask.mirrored { decoded * MIRROR } else { decoded })
         })
         .collect();

@@ -171,10 +171,11 @@ def test_a_new_export_drops_the_old_models_scale_net(scaled, tmp_path):
     assert "scale" not in json.loads((models / export_lib.METADATA_FILE).read_text())["graphs"]
 
 
-def test_metadata_without_the_whole_scale_entry_or_with_a_bad_bound_is_refused(scaled, tmp_path):
+def test_metadata_without_the_whole_scale_entry_or_with_a_bad_or_other_bound_is_refused(scaled, tmp_path):
     for name, edit, match in (
         ("network", lambda m: m["networks"].pop(scale_lib.NET), "must come together"),
         ("bound", lambda m: m["scale"].update(bound=-1.0), "scale.bound"),
+        ("bound of another clip", lambda m: m["scale"].update(bound=BOUND / 2), "clips log_scale"),
         ("stats", lambda m: m["standardization"]["features"]["std"].__setitem__(1, 9.0), "features.std"),
     ):
         models = tmp_path / name
