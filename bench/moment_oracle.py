@@ -10,6 +10,8 @@ per-config correction of that moment (a scale net, for example) can reach.
 
     python bench/moment_oracle.py --model models --data data/eval-v2 --configs 240 \
         [--out bench/results/moment_oracle.json]
+    python bench/moment_oracle.py --model models --data data/eval-v2 --start 240 --configs 512 \
+        [--out bench/results/moment_oracle_rest.json]
 """
 from __future__ import annotations
 
@@ -57,7 +59,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, required=True, help="an exported model folder")
     parser.add_argument("--data", type=Path, required=True, help="an evaluation set (sss gen-data --evaluation)")
-    parser.add_argument("--configs", type=int, default=240, help="the first N configs (default 240)")
+    parser.add_argument("--configs", type=int, default=240, help="only configs before N (default 240)")
+    parser.add_argument("--start", type=int, default=0, help="skip the configs before this one")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
@@ -67,7 +70,7 @@ def main() -> None:
     on_surface = surface_stepper(json.loads((args.model / "model.json").read_text())["surface"]["steps"])
 
     distances: dict[str, list[float]] = {}
-    for _, features, a, b in floored_configs(args.data, frame, args.configs):
+    for _, features, a, b in floored_configs(args.data, frame, args.configs, args.start):
         aa = mean_distance(a, a)
         decoded, _ = sample(features, rng.standard_normal((SAMPLES, latent_z)).astype(np.float32))
         stepped = on_surface(features, decoded.astype(np.float32))
@@ -79,7 +82,7 @@ def main() -> None:
     print(file=sys.stderr)
     rows = ratio_rows(distances, "noise floor", "exits")
     if args.out:
-        write_json(args.out, {"model": str(args.model), "data": str(args.data), "configs": rows[0]["configs"], "rows": rows})
+        write_json(args.out, {"model": str(args.model), "data": str(args.data), "start": args.start, "configs": rows[0]["configs"], "rows": rows})
 
 
 if __name__ == "__main__":
