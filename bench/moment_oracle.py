@@ -74,9 +74,9 @@ def main() -> None:
         aa = mean_distance(a, a)
         decoded, _ = sample(features, rng.standard_normal((SAMPLES, latent_z)).astype(np.float32))
         stepped = on_surface(features, decoded.astype(np.float32))
-        rows = {"noise floor": b, "the model": stepped}
-        rows.update({k: on_surface(features, x.astype(np.float32)) for k, x in corrections(decoded, stepped, b).items()})
-        for name, x in rows.items():
+        compared = {"noise floor": b, "the model": stepped}
+        compared.update({k: on_surface(features, x.astype(np.float32)) for k, x in corrections(decoded, stepped, b).items()})
+        for name, x in compared.items():
             distances.setdefault(name, []).append(energy_distance(a, x, aa))
         print(f"\r{len(distances['noise floor'])} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
