@@ -286,6 +286,21 @@ fn broken_models_are_clear_errors() {
         native.contains("scale.bound") && ort.contains("scale.bound"),
         "{native} / {ort}"
     );
+    // A bound in model.json that is not the one the scale graph clips to:
+    // the native backend would clip elsewhere than ONNX Runtime.
+    let dir = model_copy("clip");
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("model.json")).unwrap()).unwrap();
+    let bound = meta["scale"]["bound"]
+        .as_f64()
+        .expect("the shipped model has a scale net");
+    meta["scale"]["bound"] = serde_json::json!(2.0 * bound);
+    std::fs::write(dir.join("model.json"), meta.to_string()).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("scale.onnx") && native.contains("clips") && ort.contains("clips"),
+        "{native} / {ort}"
+    );
 }
 
 #[test]

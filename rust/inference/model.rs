@@ -10,7 +10,7 @@ use serde::Deserialize;
 
 use super::mlp::{Activation, Dense};
 use super::native::Mlp;
-use super::onnx_weights::{read_tensors, Tensor};
+use super::onnx_weights::{read_graph, Tensor};
 use crate::dataset::FEATURES;
 use crate::descriptor::Cubic;
 use crate::error::{Error, Result};
@@ -250,9 +250,22 @@ impl ModelFiles {
         let features_path = self.features_graph();
         let decoder_path = self.decoder_graph();
         let scale_path = self.scale_graph();
-        let features = read_tensors(&features_path)?;
-        let decoder = read_tensors(&decoder_path)?;
-        let scale = scale_path.as_deref().map(read_tensors).transpose()?.unwrap_or_default();
+        let features = read_graph(&features_path)?.tensors;
+        let decoder = read_graph(&decoder_path)?.tensors;
+        let scale = scale_path.as_deref().map(read_graph).transpose()?.unwrap_or_default();
+        if let (Some(path), Some(s)) = (&scale_path, self.metadata.scale) {
+            // The graph clips for ONNX Runtime, model.json's bound for the native backend: one number.
+            if scale.clips != [[-s.bound, s.bound]] {
+                return Err(Error::parse(
+                    path,
+                    format!(
+                        "the graph clips log_scale to {:?}; model.json's scale.bound is {}",
+                        scale.clips, s.bound
+                    ),
+                ));
+            }
+        }
+        let scale = scale.tensors;
         let tensors = |graph: &str| match (graph, &scale_path) {
             ("decoder", _) => (&decoder, &decoder_path),
             ("scale", Some(path)) => (&scale, path),

@@ -1,10 +1,11 @@
-//! Reads the float tensors (initializers and Constant-node values) of an ONNX
-//! file, so that the native backend takes its weights from the very artifact
-//! ONNX Runtime runs: one source of truth, nothing to drift.
+//! Reads the float tensors (initializers and Constant-node values) and the
+//! Clip bounds of an ONNX file, so that the native backend takes its weights
+//! from the very artifact ONNX Runtime runs: one source of truth, nothing to
+//! drift.
 //!
 //! ONNX is a protobuf (onnx.proto3). Only the few fields needed are decoded:
-//! ModelProto.graph (7); GraphProto.node (1), .initializer (5); NodeProto.output
-//! (2), .op_type (4), .attribute (5); AttributeProto.name (1), .t (5);
+//! ModelProto.graph (7); GraphProto.node (1), .initializer (5); NodeProto.input
+//! (1), .output (2), .op_type (4), .attribute (5); AttributeProto.name (1), .t (5);
 //! TensorProto.dims (1), .data_type (2), .float_data (4), .name (8),
 //! .raw_data (9), .data_location (14).
 
@@ -20,8 +21,16 @@ pub struct Tensor {
     pub data: Vec<f32>,
 }
 
-/// All float tensors of a model, by initializer name (or Constant output name).
-pub fn read_tensors(path: &Path) -> Result<HashMap<String, Tensor>> {
+/// What the native backend reads of an ONNX graph.
+#[derive(Debug, Default)]
+pub struct OnnxGraph {
+    /// All float tensors, by initializer name (or Constant output name).
+    pub tensors: HashMap<String, Tensor>,
+    /// [min, max] of each Clip node, in graph order.
+    pub clips: Vec<[f32; 2]>,
+}
+
+pub fn read_graph(path: &Path) -> Result<OnnxGraph> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     parse_model(&bytes).map_err(|message| Error::parse(path, format!("not a readable ONNX model: {message}")))
 }
@@ -93,24 +102,21 @@ impl<'a> Reader<'a> {
     }
 }
 
-fn parse_model(bytes: &[u8]) -> Parse<HashMap<String, Tensor>> {
+fn parse_model(bytes: &[u8]) -> Parse<OnnxGraph> {
     let mut reader = Reader::new(bytes);
-    let mut tensors = HashMap::new();
-    let mut found_graph = false;
+    let mut graph = None;
     while let Some((number, value)) = reader.field()? {
-        if let (7, Field::Bytes(graph)) = (number, value) {
-            found_graph = true;
-            parse_graph(graph, &mut tensors)?;
+        if let (7, Field::Bytes(bytes)) = (number, value) {
+            graph = Some(parse_graph(bytes)?);
         }
     }
-    if !found_graph {
-        return Err("no graph".into());
-    }
-    Ok(tensors)
+    graph.ok_or_else(|| "no graph".into())
 }
 
-fn parse_graph(bytes: &[u8], tensors: &mut HashMap<String, Tensor>) -> Parse<()> {
+fn parse_graph(bytes: &[u8]) -> Parse<OnnxGraph> {
     let mut reader = Reader::new(bytes);
+    let mut tensors = HashMap::new();
+    let mut clip_inputs = Vec::new();
     while let Some((number, value)) = reader.field()? {
         match (number, value) {
             (5, Field::Bytes(t)) => {
@@ -118,19 +124,52 @@ fn parse_graph(bytes: &[u8], tensors: &mut HashMap<String, Tensor>) -> Parse<()>
                     tensors.insert(name, tensor);
                 }
             }
-            (1, Field::Bytes(node)) => parse_constant_node(node, tensors)?,
+            (1, Field::Bytes(node)) => match parse_node(node)? {
+                Node::Constant(output, tensor) => {
+                    tensors.insert(output, tensor);
+                }
+                Node::Clip(inputs) => clip_inputs.push(inputs),
+                Node::Other => {}
+            },
             _ => {}
         }
     }
-    Ok(())
+    // Clip's bounds are inputs 1 and 2 (opset >= 11), named after the nodes
+    // that hold them: resolved once every tensor is known.
+    let clips = clip_inputs
+        .iter()
+        .map(|inputs| {
+            let bound = |i: usize| -> Parse<f32> {
+                let name = inputs
+                    .get(i)
+                    .filter(|n| !n.is_empty())
+                    .ok_or("a Clip node without both bounds")?;
+                match tensors.get(name) {
+                    Some(t) if t.data.len() == 1 => Ok(t.data[0]),
+                    _ => Err(format!("Clip bound '{name}' is not a float scalar")),
+                }
+            };
+            Ok([bound(1)?, bound(2)?])
+        })
+        .collect::<Parse<_>>()?;
+    Ok(OnnxGraph { tensors, clips })
 }
 
-/// A Constant node's `value` tensor, stored under the node's output name.
-fn parse_constant_node(bytes: &[u8], tensors: &mut HashMap<String, Tensor>) -> Parse<()> {
+/// The nodes whose contents the native backend needs.
+enum Node {
+    /// A Constant node's output name and `value` tensor.
+    Constant(String, Tensor),
+    /// A Clip node's input names.
+    Clip(Vec<String>),
+    Other,
+}
+
+fn parse_node(bytes: &[u8]) -> Parse<Node> {
     let mut reader = Reader::new(bytes);
-    let (mut output, mut op_type, mut value) = (None, None, None);
+    let (mut inputs, mut output, mut op_type, mut value) = (Vec::new(), None, None, None);
     while let Some((number, field)) = reader.field()? {
         match (number, field) {
+            (1, Field::Bytes(b)) => inputs.push(utf8(b)?),
             (2, Field::Bytes(b)) if output.is_none() => output = Some(utf8(b)?),
             (4, Field::Bytes(b)) => op_type = Some(utf8(b)?),
             (5, Field::Bytes(attribute)) => {
@@ -150,10 +189,11 @@ fn parse_constant_node(bytes: &[u8], tensors: &mut HashMap<String, Tensor>) -> P
             _ => {}
         }
     }
-    if let (Some(output), Some("Constant"), Some((_, tensor))) = (output, op_type.as_deref(), value) {
-        tensors.insert(output, tensor);
-    }
-    Ok(())
+    Ok(match (op_type.as_deref(), output, value) {
+        (Some("Constant"), Some(output), Some((_, tensor))) => Node::Constant(output, tensor),
+        (Some("Clip"), _, _) => Node::Clip(inputs),
+        _ => Node::Other,
+    })
 }
 
 fn utf8(b: &[u8]) -> Parse<String> {
@@ -243,10 +283,29 @@ mod tests {
         t
     }
 
-    /// A hand-encoded model: a raw-data initializer, a packed float_data one
-    /// and a Constant node, read back exactly; truncation is an error.
+    fn clip_node(inputs: &[&str]) -> Vec<u8> {
+        let mut node = Vec::new();
+        for input in inputs {
+            bytes_field(1, input.as_bytes(), &mut node);
+        }
+        bytes_field(2, b"clipped", &mut node);
+        bytes_field(4, b"Clip", &mut node);
+        node
+    }
+
+    fn model(graph: &[u8]) -> Vec<u8> {
+        let mut model = Vec::new();
+        varint(1 << 3, &mut model); // ir_version
+        varint(9, &mut model);
+        bytes_field(7, graph, &mut model);
+        model
+    }
+
+    /// A hand-encoded model: a raw-data initializer, a packed float_data one,
+    /// a Constant node and a Clip between a scalar initializer and the
+    /// constant, read back exactly; truncation is an error.
     #[test]
-    fn reads_initializers_and_constants() {
+    fn reads_initializers_constants_and_clip_bounds() {
         let mut graph = Vec::new();
         bytes_field(
             5,
@@ -254,6 +313,7 @@ mod tests {
             &mut graph,
         );
         bytes_field(5, &tensor("b", &[3], &[-1.0, 0.5, 0.25], false), &mut graph);
+        bytes_field(5, &tensor("lo", &[], &[-2.0], true), &mut graph);
         let mut attribute = Vec::new();
         bytes_field(1, b"value", &mut attribute);
         bytes_field(5, &tensor("", &[1], &[7.0], true), &mut attribute);
@@ -262,22 +322,35 @@ mod tests {
         bytes_field(4, b"Constant", &mut node);
         bytes_field(5, &attribute, &mut node);
         bytes_field(1, &node, &mut graph);
-        let mut model = Vec::new();
-        varint(1 << 3, &mut model); // ir_version
-        varint(9, &mut model);
-        bytes_field(7, &graph, &mut model);
+        // Before its bound's Constant in graph order would be valid too: bounds resolve at the end.
+        bytes_field(1, &clip_node(&["x", "lo", "const_out"]), &mut graph);
+        let model = model(&graph);
 
-        let tensors = parse_model(&model).unwrap();
+        let read = parse_model(&model).unwrap();
         assert_eq!(
-            tensors["w"],
+            read.tensors["w"],
             Tensor {
                 dims: vec![2, 3],
                 data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
             }
         );
-        assert_eq!(tensors["b"].data, vec![-1.0, 0.5, 0.25]);
-        assert_eq!(tensors["const_out"].data, vec![7.0]);
+        assert_eq!(read.tensors["b"].data, vec![-1.0, 0.5, 0.25]);
+        assert_eq!(read.tensors["const_out"].data, vec![7.0]);
+        assert_eq!(read.clips, vec![[-2.0, 7.0]]);
         assert!(parse_model(&model[..model.len() - 3]).is_err());
         assert!(parse_model(b"\x08\x09").is_err(), "no graph");
+    }
+
+    /// A Clip whose bound is a vector or is missing cannot be read as a bound.
+    #[test]
+    fn clip_bounds_must_be_scalars() {
+        for inputs in [&["x", "lo", "w"][..], &["x", "lo"], &["x", "", "lo"]] {
+            let mut graph = Vec::new();
+            bytes_field(5, &tensor("lo", &[], &[-2.0], true), &mut graph);
+            bytes_field(5, &tensor("w", &[2], &[1.0, 2.0], true), &mut graph);
+            bytes_field(1, &clip_node(inputs), &mut graph);
+            let err = parse_model(&model(&graph)).unwrap_err();
+            assert!(err.contains("Clip"), "{inputs:?}: {err}");
+        }
     }
 }
