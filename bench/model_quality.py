@@ -235,6 +235,28 @@ def mirror_symmetrized(sample):
     return symmetric
 
 
+def decoded_exit_study(description: str, extra=None):
+    """What the scripts that rework the shipped model's decoded exits per config share
+    (moment_oracle.py, reachability.py): their command line (--model, --data, --configs,
+    --start, --seed, --out, and what ``extra(parser)`` adds), parsed, with the model's
+    mirrored sampler of decoded exits (the scale net in, no surface steps), its latent
+    size, the model's surface steps and an rng of --seed."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", type=Path, required=True, help="an exported model folder")
+    parser.add_argument("--data", type=Path, required=True, help="an evaluation set (sss gen-data --evaluation)")
+    parser.add_argument("--configs", type=int, default=240, help="only configs before N (default 240)")
+    parser.add_argument("--start", type=int, default=0, help="skip the configs before this one")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    if extra is not None:
+        extra(parser)
+    args = parser.parse_args()
+    sample, latent_z, frame = onnx_sampler(args.model, 0)
+    on_surface = surface_stepper(json.loads((args.model / "model.json").read_text())["surface"]["steps"])
+    configs = floored_configs(args.data, frame, args.configs, args.start)
+    return args, configs, mirror_symmetrized(sample), latent_z, on_surface, np.random.default_rng(args.seed)
+
+
 def bucket_of(albedo_eff: float, g: float) -> str:
     return f"{'low' if albedo_eff < 0.5 else 'high'} albedo, {'low' if g < 0.475 else 'high'} g"
 

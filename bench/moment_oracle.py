@@ -15,23 +15,11 @@ per-config correction of that moment (a scale net, for example) can reach.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
 from common import write_json
-from model_quality import (
-    SAMPLES,
-    energy_distance,
-    floored_configs,
-    mean_distance,
-    mirror_symmetrized,
-    onnx_sampler,
-    ratio_rows,
-    surface_stepper,
-)
+from model_quality import SAMPLES, decoded_exit_study, energy_distance, mean_distance, ratio_rows
 
 
 def _power(cov: np.ndarray, p: float) -> np.ndarray:
@@ -56,21 +44,10 @@ def corrections(decoded: np.ndarray, stepped: np.ndarray, b: np.ndarray) -> dict
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--model", type=Path, required=True, help="an exported model folder")
-    parser.add_argument("--data", type=Path, required=True, help="an evaluation set (sss gen-data --evaluation)")
-    parser.add_argument("--configs", type=int, default=240, help="only configs before N (default 240)")
-    parser.add_argument("--start", type=int, default=0, help="skip the configs before this one")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None)
-    args = parser.parse_args()
-    rng = np.random.default_rng(args.seed)
-    sample, latent_z, frame = onnx_sampler(args.model, 0)
-    sample = mirror_symmetrized(sample)
-    on_surface = surface_stepper(json.loads((args.model / "model.json").read_text())["surface"]["steps"])
+    args, configs, sample, latent_z, on_surface, rng = decoded_exit_study(__doc__)
 
     distances: dict[str, list[float]] = {}
-    for _, features, a, b in floored_configs(args.data, frame, args.configs, args.start):
+    for _, features, a, b in configs:
         aa = mean_distance(a, a)
         decoded, _ = sample(features, rng.standard_normal((SAMPLES, latent_z)).astype(np.float32))
         stepped = on_surface(features, decoded.astype(np.float32))
