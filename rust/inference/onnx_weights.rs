@@ -134,22 +134,22 @@ fn parse_graph(bytes: &[u8]) -> Parse<OnnxGraph> {
             _ => {}
         }
     }
-    // Clip's bounds are inputs 1 and 2 (opset >= 11), named after the nodes
-    // that hold them: resolved once every tensor is known.
+    // Clip's bounds are its optional inputs 1 and 2 (opset >= 11), named
+    // after the nodes that hold them: resolved once every tensor is known.
+    // A missing one is no bound on that side.
     let clips = clip_inputs
         .iter()
         .map(|inputs| {
-            let bound = |i: usize| -> Parse<f32> {
-                let name = inputs
-                    .get(i)
-                    .filter(|n| !n.is_empty())
-                    .ok_or("a Clip node without both bounds")?;
-                match tensors.get(name) {
-                    Some(t) if t.data.len() == 1 => Ok(t.data[0]),
-                    _ => Err(format!("Clip bound '{name}' is not a float scalar")),
+            let bound = |i: usize, none: f32| -> Parse<f32> {
+                match inputs.get(i).filter(|n| !n.is_empty()) {
+                    None => Ok(none),
+                    Some(name) => match tensors.get(name) {
+                        Some(t) if t.data.len() == 1 => Ok(t.data[0]),
+                        _ => Err(format!("Clip bound '{name}' is not a float scalar")),
+                    },
                 }
             };
-            Ok([bound(1)?, bound(2)?])
+            Ok([bound(1, f32::NEG_INFINITY)?, bound(2, f32::INFINITY)?])
         })
         .collect::<Parse<_>>()?;
     Ok(OnnxGraph { tensors, clips })
@@ -341,16 +341,29 @@ mod tests {
         assert!(parse_model(b"\x08\x09").is_err(), "no graph");
     }
 
-    /// A Clip whose bound is a vector or is missing cannot be read as a bound.
+    fn clip_graph(inputs: &[&str]) -> Vec<u8> {
+        let mut graph = Vec::new();
+        bytes_field(5, &tensor("lo", &[], &[-2.0], true), &mut graph);
+        bytes_field(5, &tensor("w", &[2], &[1.0, 2.0], true), &mut graph);
+        bytes_field(1, &clip_node(inputs), &mut graph);
+        model(&graph)
+    }
+
+    /// A Clip whose bound is a vector or names no tensor cannot be read as a bound.
     #[test]
     fn clip_bounds_must_be_scalars() {
-        for inputs in [&["x", "lo", "w"][..], &["x", "lo"], &["x", "", "lo"]] {
-            let mut graph = Vec::new();
-            bytes_field(5, &tensor("lo", &[], &[-2.0], true), &mut graph);
-            bytes_field(5, &tensor("w", &[2], &[1.0, 2.0], true), &mut graph);
-            bytes_field(1, &clip_node(inputs), &mut graph);
-            let err = parse_model(&model(&graph)).unwrap_err();
+        for inputs in [&["x", "lo", "w"][..], &["x", "nowhere", "lo"]] {
+            let err = parse_model(&clip_graph(inputs)).unwrap_err();
             assert!(err.contains("Clip"), "{inputs:?}: {err}");
         }
+    }
+
+    /// A bound left out (absent, or an empty name) clips nothing on its side, as in ONNX.
+    #[test]
+    fn a_missing_clip_bound_is_unbounded() {
+        let read = |inputs: &[&str]| parse_model(&clip_graph(inputs)).unwrap().clips;
+        assert_eq!(read(&["x", "lo"]), vec![[-2.0, f32::INFINITY]]);
+        assert_eq!(read(&["x", "", "lo"]), vec![[f32::NEG_INFINITY, -2.0]]);
+        assert_eq!(read(&["x"]), vec![[f32::NEG_INFINITY, f32::INFINITY]]);
     }
 }
