@@ -42,8 +42,9 @@ def cubic(c: np.ndarray, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def gradient(c: np.ndarray, x: np.ndarray, h: float = 1e-4) -> np.ndarray:
-    return np.stack([(cubic(c, x + h * e) - cubic(c, x - h * e)) / (2 * h) for e in np.eye(3)], -1)
+def gradient(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """grad P at points x [n, 3], float64, from the model's closed form (:func:`model.cubic`)."""
+    return np.asarray(model_lib.cubic(c.astype(np.float32), x.astype(np.float32))[1], np.float64)
 
 
 class EntryComponent:

@@ -23,9 +23,8 @@ def _coefficients(terms: dict[tuple[int, int, int], float]) -> np.ndarray:
 def test_cubic_matches_the_models_closed_form():
     rng = np.random.default_rng(1)
     c, x = rng.standard_normal(model_lib.NUM_COEFFICIENTS), rng.standard_normal((50, 3))
-    value, grad = model_lib.cubic(c.astype(np.float32), x.astype(np.float32))
+    value, _ = model_lib.cubic(c.astype(np.float32), x.astype(np.float32))
     np.testing.assert_allclose(reachability.cubic(c, x), value, rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(reachability.gradient(c, x), grad, rtol=1e-3, atol=1e-3)
 
 
 def test_a_sheet_of_another_component_is_off_and_the_entrys_sheets_are_on():
