@@ -1,6 +1,7 @@
 //! The renderer's physics and bookkeeping, on scenes built in code: the
 //! furnace (no energy gain, volpath exact), method agreement on a sphere,
-//! determinism across thread counts, and skipping what a scene does not use.
+//! determinism across thread counts, skipping what a scene does not use, and
+//! the `render` binary's refusal of bad arguments.
 
 use std::path::PathBuf;
 
@@ -293,4 +294,29 @@ fn out_of_range_descriptors_are_clamped() {
     let (pixels, thin) = render(&sphere_scene(medium(0.05), 1.0), options(Method::Learned, 2, 8));
     assert!(thin.sss.clamped_features > 0, "{:?}", thin.sss);
     assert!(pixels.iter().all(|p| p.is_finite() && p.max_element() <= 1.5));
+}
+
+/// The `render` binary refuses bad arguments and files in one line that names
+/// them, before it loads anything, and never panics.
+#[test]
+fn render_cli_refuses_bad_input() {
+    let missing = std::env::temp_dir().join(format!("sss-render-cli-{}/none.gltf", std::process::id()));
+    let cases: [(&[&str], &str); 4] = [
+        (&["--spp", "0"], "--spp"),
+        (&["--res", "0"], "--res 0"),
+        (&["--time-budget", "nan"], "--time-budget NaN"),
+        (&[missing.to_str().unwrap()], "none.gltf"),
+    ];
+    for (args, needle) in cases {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_render"))
+            .args(args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr.contains(needle) && !stderr.contains("panicked"),
+            "{args:?}: {stderr}"
+        );
+    }
 }

@@ -442,6 +442,64 @@ fn broken_files_are_refused() {
     );
 }
 
+/// The accessor of the first primitive's `attribute` (or its "indices").
+fn accessor<'a>(j: &'a mut Value, attribute: &str) -> &'a mut Value {
+    let primitive = &j["meshes"][0]["primitives"][0];
+    let index = match attribute {
+        "indices" => &primitive["indices"],
+        _ => &primitive["attributes"][attribute],
+    };
+    let index = index.as_u64().unwrap() as usize;
+    &mut j["accessors"][index]
+}
+
+/// The buffer view of the first primitive's `attribute` (or its "indices").
+fn buffer_view<'a>(j: &'a mut Value, attribute: &str) -> &'a mut Value {
+    let index = accessor(j, attribute)["bufferView"].as_u64().unwrap() as usize;
+    &mut j["bufferViews"][index]
+}
+
+/// Files on which the gltf crate would panic, loop forever or read garbage:
+/// each is refused with the element named.
+#[test]
+fn malformed_accessors_and_node_graphs_are_refused() {
+    refuses(
+        "position-index",
+        |j| j["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(999),
+        &["POSITION", "accessor 999 does not exist"],
+    );
+    refuses(
+        "float-indices",
+        |j| accessor(j, "indices")["componentType"] = json!(5126),
+        &["mesh 'ball'", "indices", "Scalar of F32"],
+    );
+    refuses(
+        "integer-positions",
+        |j| accessor(j, "POSITION")["componentType"] = json!(5125),
+        &["POSITION", "Vec3 of U32, expected Vec3 of F32"],
+    );
+    refuses(
+        "short-stride",
+        |j| buffer_view(j, "POSITION")["byteStride"] = json!(4),
+        &["POSITION", "byteStride 4"],
+    );
+    refuses(
+        "count-past-view",
+        |j| accessor(j, "NORMAL")["count"] = json!(1_000_000),
+        &["NORMAL", "1000000 elements", "run past buffer view"],
+    );
+    refuses(
+        "view-past-buffer",
+        |j| buffer_view(j, "indices")["byteOffset"] = json!(1 << 30),
+        &["indices", "runs past its buffer"],
+    );
+    refuses(
+        "node-cycle",
+        |j| j["nodes"][0]["children"] = json!([0]),
+        &["node 0 is reached twice"],
+    );
+}
+
 #[test]
 fn cameras_are_required_and_perspective() {
     let no_camera = |j: &mut Value| {

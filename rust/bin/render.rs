@@ -22,7 +22,7 @@ struct Cli {
     #[arg(default_value = "scenes/default.gltf")]
     scene: PathBuf,
     /// Samples per pixel (default 64 unless a time budget is given).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     spp: Option<u32>,
     /// Render for this many seconds (whole samples per pixel, at least one).
     #[arg(long, value_name = "SECONDS")]

@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use glam::{Mat4, Vec3};
+use gltf::accessor::{DataType, Dimensions};
 
 use super::mesh::TriangleMesh;
 use crate::error::{Error, Result};
@@ -86,7 +87,7 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
     let mut positions = Vec::new();
     let mut normals = Vec::new();
     let mut indices = Vec::new();
-    for (node, world_from_node) in world_nodes(&default_scene(path, &document)?) {
+    for (node, world_from_node) in world_nodes(path, &default_scene(path, &document)?)? {
         let Some(mesh) = node.mesh() else { continue };
         for primitive in mesh.primitives() {
             let triangles = world_triangles(path, &mesh, &primitive, &buffers, world_from_node)?;
@@ -105,7 +106,12 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
 /// A glTF document and its buffers. Images are not decoded (no loader here uses
 /// textures), and a buffer that cannot be read is named by its URI.
 pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>)> {
-    let gltf::Gltf { document, mut blob } = gltf::Gltf::open(path).map_err(|e| Error::parse(path, e.to_string()))?;
+    let parse = |e: gltf::Error| Error::parse(path, e.to_string());
+    let file = std::fs::File::open(path).map_err(|e| Error::parse(path, e.to_string()))?;
+    let gltf::Gltf { document, mut blob } =
+        gltf::Gltf::from_reader_without_validation(std::io::BufReader::new(file)).map_err(parse)?;
+    check_position_accessors(path, document.as_json())?;
+    let document = gltf::Document::from_json(document.into_json()).map_err(parse)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let mut buffers = Vec::new();
     for buffer in document.buffers() {
@@ -130,6 +136,31 @@ pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Dat
     Ok((document, buffers))
 }
 
+/// gltf-json 1.4.1 validates a primitive's POSITION accessor by indexing the
+/// accessor list before it checks the index, so an index out of range would
+/// panic inside `validate`: it is checked here first.
+fn check_position_accessors(path: &Path, root: &gltf::json::Root) -> Result<()> {
+    let position = gltf::json::validation::Checked::Valid(gltf::json::mesh::Semantic::Positions);
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, primitive) in mesh.primitives.iter().enumerate() {
+            if let Some(index) = primitive.attributes.get(&position) {
+                if index.value() >= root.accessors.len() {
+                    return Err(Error::parse(
+                        path,
+                        format!(
+                            "invalid glTF: meshes[{m}].primitives[{p}].attributes.POSITION: accessor {} \
+                             does not exist ({} accessors)",
+                            index.value(),
+                            root.accessors.len()
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The scene a file shows: its default scene, else its first.
 pub fn default_scene<'a>(path: &Path, document: &'a gltf::Document) -> Result<gltf::Scene<'a>> {
     document
@@ -139,19 +170,32 @@ pub fn default_scene<'a>(path: &Path, document: &'a gltf::Document) -> Result<gl
 }
 
 /// Every node of `scene` with its world transform, depth first in file order
-/// (parents before children).
-pub fn world_nodes<'a>(scene: &gltf::Scene<'a>) -> Vec<(gltf::Node<'a>, Mat4)> {
+/// (parents before children). glTF's nodes form disjoint trees, which its
+/// validation does not check: a node reached twice (a cycle, which would
+/// never end, or a shared child) is refused.
+pub fn world_nodes<'a>(path: &Path, scene: &gltf::Scene<'a>) -> Result<Vec<(gltf::Node<'a>, Mat4)>> {
     let mut nodes = Vec::new();
+    let mut reached = std::collections::HashSet::new();
     let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
     stack.reverse();
     while let Some((node, parent)) = stack.pop() {
+        if !reached.insert(node.index()) {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "node {} is reached twice from the scene's roots (a cycle or a node with two parents; \
+                     glTF's nodes form trees)",
+                    node.index()
+                ),
+            ));
+        }
         let world_from_node = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         let first_child = stack.len();
         stack.extend(node.children().map(|c| (c, world_from_node)));
         stack[first_child..].reverse();
         nodes.push((node, world_from_node));
     }
-    nodes
+    Ok(nodes)
 }
 
 /// One primitive's triangles in world space, not yet validated.
@@ -181,9 +225,22 @@ pub fn world_triangles(
             format!("{mesh_name}: only triangle primitives are supported"),
         ));
     }
+    let float3 = [(DataType::F32, Dimensions::Vec3)];
+    let Some(position) = primitive.get(&gltf::Semantic::Positions) else {
+        return Err(Error::parse(path, format!("{mesh_name}: primitive without POSITION")));
+    };
+    let at = |what: &str| format!("{mesh_name}: {what}");
+    check_accessor(path, &at("POSITION"), &position, buffers, &float3)?;
+    if let Some(normal) = primitive.get(&gltf::Semantic::Normals) {
+        check_accessor(path, &at("NORMAL"), &normal, buffers, &float3)?;
+    }
+    if let Some(indices) = primitive.indices() {
+        let unsigned = [DataType::U8, DataType::U16, DataType::U32].map(|t| (t, Dimensions::Scalar));
+        check_accessor(path, &at("indices"), &indices, buffers, &unsigned)?;
+    }
     let reader = primitive.reader(|b| Some(&buffers[b.index()]));
     let Some(p) = reader.read_positions() else {
-        return Err(Error::parse(path, format!("{mesh_name}: primitive without POSITION")));
+        return Err(Error::parse(path, at("POSITION could not be read")));
     };
     let positions: Vec<Vec3> = p.map(|p| world_from_node.transform_point3(Vec3::from(p))).collect();
     let normal_matrix = world_from_node.inverse().transpose();
@@ -211,6 +268,70 @@ pub fn world_triangles(
         normals,
         indices,
     })
+}
+
+/// Checks what the gltf crate's reader assumes of an accessor: a component
+/// type and shape it can read (it reinterprets others, or panics on float
+/// indices), a stride no shorter than an element (else it panics), and data
+/// inside its buffer view and buffer (else it reads nothing, and a missing
+/// index list would silently become "no indices").
+fn check_accessor(
+    path: &Path,
+    what: &str,
+    accessor: &gltf::Accessor,
+    buffers: &[gltf::buffer::Data],
+    allowed: &[(DataType, Dimensions)],
+) -> Result<()> {
+    let fail = |problem: String| {
+        Err(Error::parse(
+            path,
+            format!("{what} (accessor {}): {problem}", accessor.index()),
+        ))
+    };
+    let kind = (accessor.data_type(), accessor.dimensions());
+    if !allowed.contains(&kind) {
+        let name = |(t, d): &(DataType, Dimensions)| format!("{d:?} of {t:?}");
+        let expected: Vec<String> = allowed.iter().map(name).collect();
+        return fail(format!("{}, expected {}", name(&kind), expected.join(" or ")));
+    }
+    if accessor.sparse().is_some() {
+        return fail("sparse accessors are not supported".into());
+    }
+    let Some(view) = accessor.view() else {
+        return fail("no buffer view".into());
+    };
+    let element = accessor.size();
+    let stride = view.stride().unwrap_or(element);
+    if stride < element {
+        return fail(format!(
+            "byteStride {stride} is shorter than one element ({element} bytes)"
+        ));
+    }
+    let buffer = buffers[view.buffer().index()].len();
+    if view.offset().checked_add(view.length()).is_none_or(|end| end > buffer) {
+        return fail(format!(
+            "buffer view {} (bytes {}..+{}) runs past its buffer's {buffer} bytes",
+            view.index(),
+            view.offset(),
+            view.length()
+        ));
+    }
+    let count = accessor.count();
+    let end = count
+        .checked_sub(1)
+        .and_then(|n| n.checked_mul(stride))
+        .and_then(|b| b.checked_add(accessor.offset()))
+        .and_then(|b| b.checked_add(element));
+    match end {
+        None if count == 0 => fail("count 0 (glTF asks for at least 1)".into()),
+        Some(end) if end <= view.length() => Ok(()),
+        _ => fail(format!(
+            "{count} elements from byte {} run past buffer view {}'s {} bytes",
+            accessor.offset(),
+            view.index(),
+            view.length()
+        )),
+    }
 }
 
 #[cfg(test)]

@@ -62,7 +62,7 @@ const DEFAULT_IOR: f32 = 1.5;
 pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
     let (document, buffers) = import_gltf(path)?;
     let scene = default_scene(path, &document)?;
-    let nodes = world_nodes(&scene);
+    let nodes = world_nodes(path, &scene)?;
     let mut materials = document
         .materials()
         .map(|m| material(path, &m))
