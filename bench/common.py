@@ -1,5 +1,6 @@
 """What the bench scripts share: the project's paths and binaries, the
-method list, and atomic writes (write to a temporary sibling, then rename)."""
+method list, JSON inputs read with an error that names the file, and atomic
+writes (write to a temporary sibling, then rename)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,14 @@ def run_json(command: list[str]) -> dict:
     if result.returncode != 0:
         sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
     return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def read_json(path: Path) -> dict:
+    """A JSON file (a manifest, model.json, a result), or an exit naming it and the problem."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        sys.exit(f"error: {path}: {e}")
 
 
 def machine() -> str:

@@ -39,14 +39,13 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
-from common import ROOT, save_figure, write_json
+from common import ROOT, read_json, save_figure, write_json
 
 sys.path.insert(0, str(ROOT))
 from jax_train import data as data_lib  # noqa: E402
@@ -97,7 +96,7 @@ def load_eval_set(data: Path, model_frame: str | None = None):
     """(config row, features [23], tracer exits [n, 3]) per config of an evaluation set
     whose incident frame suits a model trained in ``model_frame`` (data.FRAMES; None:
     no model reads the features)."""
-    manifest = json.loads((data / "manifest.json").read_text())
+    manifest = read_json(data / "manifest.json")
     if not manifest["parameters"].get("evaluation"):
         sys.exit(f"{data}: not an evaluation set (make one with `sss gen-data --evaluation`)")
     frame = data_lib.FRAMES.get(manifest["version"])
@@ -154,7 +153,7 @@ def onnx_sampler(model: Path, steps: int | None, scale: bool = True):
     the scale net's factor where the model has one (``scale``) and ``steps`` surface steps (None:
     those that model.json prescribes); with the latent size and the model's incident frame
     (data.FRAMES)."""
-    meta = json.loads((model / "model.json").read_text())
+    meta = read_json(model / "model.json")
     on_surface = surface_stepper(meta.get("surface", {}).get("steps", 0) if steps is None else steps)
     options = ort.SessionOptions()
     options.intra_op_num_threads = os.cpu_count() or 1
@@ -252,7 +251,7 @@ def decoded_exit_study(description: str, extra=None):
         extra(parser)
     args = parser.parse_args()
     sample, latent_z, frame = onnx_sampler(args.model, 0)
-    on_surface = surface_stepper(json.loads((args.model / "model.json").read_text())["surface"]["steps"])
+    on_surface = surface_stepper(read_json(args.model / "model.json")["surface"]["steps"])
     configs = floored_configs(args.data, frame, args.configs, args.start)
     return args, configs, mirror_symmetrized(sample), latent_z, on_surface, np.random.default_rng(args.seed)
 

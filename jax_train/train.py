@@ -92,6 +92,7 @@ import os
 import signal
 import sys
 import time
+import zipfile
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -637,7 +638,11 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
     except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: cannot read checkpoint ({e})") from e
+        # numpy reads a file that is no archive as a pickle, and says so: name the real problem.
+        reason = "not an .npz archive" if path.is_file() and not zipfile.is_zipfile(path) else e
+        raise ValueError(f"{path}: cannot read checkpoint ({reason})") from e
+    if "meta" not in arrays:
+        raise ValueError(f"{path}: not a checkpoint of train.py (no 'meta' entry)")
     meta = json.loads(str(arrays["meta"]))
     if meta.get("version") != CHECKPOINT_VERSION:
         raise ValueError(
@@ -1172,9 +1177,10 @@ def parse_args(argv: list[str] | None = None) -> TrainOptions:
         )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     a = p.parse_args(argv)
-    for name in ("steps", "batch", "log_every", "val_every", "decay_steps", "exit_weight", "absorption_weight"):
-        if not getattr(a, name) > 0:  # also refuses a NaN weight
-            p.error(f"--{name.replace('_', '-')} must be positive")
+    positive = ("steps", "batch", "log_every", "val_every", "decay_steps", "lr", "exit_weight", "absorption_weight")
+    for name in positive:
+        if not 0 < getattr(a, name) < math.inf:  # also refuses NaN
+            p.error(f"--{name.replace('_', '-')} must be positive and finite")
     if a.batch_unit == "config" and a.objective != "energy":
         p.error("--batch-unit config needs --objective energy (the VAE scores one exit at a time)")
     if a.ema is not None and not 0 < a.ema < 1:

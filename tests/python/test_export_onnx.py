@@ -333,6 +333,12 @@ def test_cli_exports(trained, tmp_path, capsys):
         assert all(np.array_equal(a[k], b[k]) for k in b.files)
     assert export_lib.main(["--checkpoint", str(tmp_path / "missing.npz"), "--out", str(out)]) == 1
     assert "cannot read checkpoint" in capsys.readouterr().err
+    # A file that is no archive, and an archive that is no checkpoint, say which.
+    (tmp_path / "text.npz").write_text("not an archive")
+    assert export_lib.main(["--checkpoint", str(tmp_path / "text.npz"), "--out", str(out)]) == 1
+    assert "text.npz: cannot read checkpoint (not an .npz archive)" in capsys.readouterr().err
+    assert export_lib.main(["--checkpoint", str(out / "parity.npz"), "--out", str(out)]) == 1
+    assert "parity.npz: not a checkpoint of train.py" in capsys.readouterr().err
 
 
 def test_a_run_with_a_moving_average_exports_the_average(trained, tmp_path):

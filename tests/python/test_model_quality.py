@@ -1,10 +1,12 @@
-"""bench/model_quality.py's mirror: half the samples from the config's mirror image, mirrored back."""
+"""bench/model_quality.py: its mirror (half the samples from the config's mirror image, mirrored back)
+and its errors on unreadable inputs."""
 
 from __future__ import annotations
 
 import sys
 
 import numpy as np
+import pytest
 
 from conftest import REPO_ROOT
 
@@ -37,3 +39,11 @@ def test_mirror_asks_about_the_mirrored_config_and_mirrors_the_exits_back():
     np.testing.assert_allclose(exits[32:, 1], -z[32:, 1] + features[5])
     np.testing.assert_allclose(exits[:, 2], z[:, 2] + 1.0)
     assert absorption == 0.0  # the mean of c3 and -c3
+
+
+def test_unreadable_inputs_exit_naming_the_file(tmp_path):
+    (tmp_path / "manifest.json").write_text('{"version": ')
+    with pytest.raises(SystemExit, match=r"manifest\.json: Expecting value"):
+        next(model_quality.load_eval_set(tmp_path))
+    with pytest.raises(SystemExit, match=r"model\.json: .*No such file"):
+        model_quality.onnx_sampler(tmp_path, steps=0)

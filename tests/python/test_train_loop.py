@@ -281,8 +281,9 @@ def test_resume_refuses_other_settings_and_overwrites(small, tmp_path):
 def test_loss_options_from_the_command_line(small, tmp_path):
     opts = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--exit-weight", "1000"])
     assert opts.weights == train_lib.LossWeights(kl=1.0, exit=1000.0, absorption=5000.0)
-    with pytest.raises(SystemExit):
-        train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--exit-weight", "0"])
+    for flag, bad in (("--exit-weight", "0"), ("--lr", "nan"), ("--lr", "-1"), ("--lr", "inf")):
+        with pytest.raises(SystemExit):
+            train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", flag, bad])
     out = tmp_path / "run"
     train_lib.train(options(small, out, 2, batch=64))
     with pytest.raises(ValueError, match=r"weights\.exit: checkpoint 100\.0, now 1000\.0"):
