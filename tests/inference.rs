@@ -10,6 +10,7 @@ use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use sss::descriptor::{Cubic, N_COEFFS};
+use sss::inference::onnx_weights::read_graph;
 use sss::inference::{BssrdfModel, NativeBackend, OrtBackend, EXIT, LATENT, Z};
 
 /// Largest accepted difference on latent features, absorption and exits,
@@ -299,6 +300,23 @@ fn broken_models_are_clear_errors() {
     let (native, ort) = load_error(&dir);
     assert!(
         native.contains("scale.onnx") && native.contains("clips") && ort.contains("clips"),
+        "{native} / {ort}"
+    );
+    // A NaN weight (the native ReLU would hide it, ONNX Runtime would return NaN exits).
+    let dir = model_copy("nan");
+    let graph = dir.join("decoder.onnx");
+    let weight = &read_graph(&graph).unwrap().tensors["decoder.0.weight"].data;
+    let raw: Vec<u8> = weight[..4].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let mut bytes = std::fs::read(&graph).unwrap();
+    let at = bytes
+        .windows(raw.len())
+        .position(|w| w == raw)
+        .expect("the weight's raw data");
+    bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&graph, bytes).unwrap();
+    let (native, ort) = load_error(&dir);
+    assert!(
+        native.contains("'decoder.0.weight' holds a non-finite value") && ort.contains("non-finite"),
         "{native} / {ort}"
     );
 }

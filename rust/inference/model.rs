@@ -285,8 +285,8 @@ impl ModelFiles {
             let mut width = inputs;
             for l in &n.layers {
                 let (w, b) = (get(&n.graph, &l.weight)?, get(&n.graph, &l.bias)?);
+                let (_, path) = tensors(&n.graph);
                 if w.dims.len() != 2 || w.dims[0] != width || b.dims != [w.dims[1]] {
-                    let (_, path) = tensors(&n.graph);
                     return Err(Error::parse(
                         path,
                         format!(
@@ -294,6 +294,16 @@ impl ModelFiles {
                             l.weight, w.dims, l.bias, b.dims
                         ),
                     ));
+                }
+                // A NaN weight would not stop either backend: the native ReLU (f32::max)
+                // would even hide it.
+                for (name, t) in [(&l.weight, w), (&l.bias, b)] {
+                    if let Some(i) = t.data.iter().position(|x| !x.is_finite()) {
+                        return Err(Error::parse(
+                            path,
+                            format!("'{name}' holds a non-finite value ({} at element {i})", t.data[i]),
+                        ));
+                    }
                 }
                 layers.push(Dense {
                     inputs: width,
