@@ -51,13 +51,16 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+if __package__ in (None, ""):  # run as `python jax_train/scale.py`
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from jax_train.venv import use_project_venv
+
+    use_project_venv()
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-
-if __package__ in (None, ""):  # run as `python jax_train/scale.py`
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from jax_train import data as data_lib  # noqa: E402
 from jax_train import export as export_lib  # noqa: E402

@@ -96,13 +96,16 @@ import zipfile
 from pathlib import Path
 from typing import Callable, NamedTuple
 
+if __package__ in (None, ""):  # run as `python jax_train/train.py`
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from jax_train.venv import use_project_venv
+
+    use_project_venv()
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-
-if __package__ in (None, ""):  # run as `python jax_train/train.py`
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from jax_train import data as data_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402

@@ -1,5 +1,6 @@
 """Checks that the pinned Python environment (jax_train/requirements.txt) is
-what is actually installed and that its pieces work together."""
+what is actually installed, that its pieces work together, and that the
+jax_train scripts find it when another Python starts them."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import ctypes
 import importlib
 import importlib.metadata as md
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -164,3 +167,32 @@ def test_openimageio_exr_roundtrip(tmp_path):
 
 def test_sss_binary_built(sss_bin):
     assert sss_bin.is_file()
+
+
+def _base_python_without(package: str) -> str:
+    """The interpreter this venv was made from, if it lacks ``package`` (else skip)."""
+    base = getattr(sys, "_base_executable", None)
+    if not base or sys.prefix == sys.base_prefix:
+        pytest.skip("not run from a venv, so no other interpreter to start the scripts with")
+    probe = subprocess.run([base, "-c", f"import {package}"], capture_output=True)
+    if probe.returncode == 0:
+        pytest.skip(f"{base} has {package} itself")
+    return base
+
+
+def test_scripts_run_under_the_project_venv_from_another_python():
+    base = _base_python_without("jax")
+    result = subprocess.run(
+        [base, str(REPO_ROOT / "jax_train" / "train.py"), "--help"], capture_output=True, text=True
+    )
+    assert result.returncode == 0 and "usage: train.py" in result.stdout, result.stderr
+    assert "lacks jax" in result.stderr and "running under" in result.stderr
+
+
+def test_without_the_venv_the_scripts_say_how_to_make_it():
+    base = _base_python_without("jax")
+    code = (f"import sys; sys.path.insert(0, {str(REPO_ROOT)!r}); from pathlib import Path; "
+            "from jax_train.venv import use_project_venv; use_project_venv(Path('/nonexistent/venv'))")
+    result = subprocess.run([base, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 1
+    assert "lacks jax" in result.stderr and "scripts/test.sh" in result.stderr, result.stderr
