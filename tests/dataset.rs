@@ -136,6 +136,29 @@ fn resumes_after_kill_minus_nine() {
     );
 }
 
+/// A resume with other parameters would keep the finished shards as they are
+/// and describe them with the new parameters: it is refused before any work.
+#[test]
+fn resume_with_other_parameters_is_refused() {
+    let out = scratch("other-parameters");
+    gen(&out, 512, 2, &["--exits", "4"]);
+    std::fs::remove_dir_all(out.join("shard-00001")).unwrap();
+    for (exits, seed, change) in [("8", "7", "exits_per_config 4, now 8"), ("4", "8", "seed 7, now 8")] {
+        let output = sss()
+            .args(["gen-data", "--configs", "512", "--shard-configs", "256"])
+            .args(["--exits", exits, "--seed", seed, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "{change}: resumed");
+        assert!(stderr.contains("shard-00000") && stderr.contains(change), "{stderr}");
+        assert!(!out.join("shard-00001").exists(), "{change}: generated a shard");
+    }
+    gen(&out, 512, 2, &["--exits", "4"]);
+    assert!(out.join("shard-00001").is_dir());
+}
+
 #[test]
 fn meshes_folder_with_open_and_broken_meshes() {
     let meshes = scratch("meshes");

@@ -399,7 +399,12 @@ pub fn generate(params: &GenParams, out: &Path) -> Result<Vec<ShardStats>> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     shard::remove_partial(out)?;
     let shards = params.configs.div_ceil(params.shard_configs);
-    let todo: Vec<usize> = (0..shards).filter(|&s| !out.join(shard_name(s)).is_dir()).collect();
+    let run = shard::run_parameters(params);
+    let (done, todo): (Vec<usize>, Vec<usize>) = (0..shards).partition(|&s| out.join(shard_name(s)).is_dir());
+    // A finished shard of another run would be kept as it is: refuse before any work.
+    for &s in &done {
+        ShardStats::read(&out.join(shard_name(s)), &run)?;
+    }
     let remaining: usize = todo
         .iter()
         .map(|&s| params.shard_configs.min(params.configs - s * params.shard_configs))
@@ -428,11 +433,11 @@ pub fn generate(params: &GenParams, out: &Path) -> Result<Vec<ShardStats>> {
         for part in parts {
             rows.append(part);
         }
-        shard::write_shard(&out.join(shard_name(s)), &rows, params.frame.version())?;
+        shard::write_shard(&out.join(shard_name(s)), &rows, &run)?;
     }
     bar.finish_and_clear();
     let stats = (0..shards)
-        .map(|s| ShardStats::read(&out.join(shard_name(s)), params.frame.version()))
+        .map(|s| ShardStats::read(&out.join(shard_name(s)), &run))
         .collect::<Result<Vec<_>>>()?;
     write_manifest(out, params, &stats)?;
     if !todo.is_empty() {

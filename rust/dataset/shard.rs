@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 use super::{GenParams, Rows, CONFIG_COLUMNS, FEATURES};
 use crate::error::{Error, Result};
@@ -77,12 +78,17 @@ pub struct ShardStats {
     pub features: Moments,
     pub exits: Moments,
     pub absorption: Moments,
+    /// The run that wrote it ([`run_parameters`]), so that a resume with other
+    /// parameters cannot mix its shards with these; null in shards written
+    /// before it was recorded.
+    #[serde(default)]
+    pub run: serde_json::Value,
 }
 
 impl ShardStats {
-    fn of(rows: &Rows, version: u32) -> Self {
+    fn of(rows: &Rows, run: &serde_json::Value) -> Self {
         let mut stats = ShardStats {
-            version,
+            version: run["version"].as_u64().expect("run_parameters has a version") as u32,
             samples: rows.samples(),
             configs: rows.configs.len() / CONFIG_COLUMNS.len(),
             skipped_configs: rows.skipped_configs,
@@ -91,6 +97,7 @@ impl ShardStats {
             features: Moments::new(FEATURES.len()),
             exits: Moments::new(3),
             absorption: Moments::new(1),
+            run: run.clone(),
         };
         for i in 0..rows.samples() {
             if rows.split[i] != 0 {
@@ -107,15 +114,45 @@ impl ShardStats {
         stats
     }
 
-    /// The shard's stats, refused unless written in format `version`.
-    pub fn read(dir: &Path, version: u32) -> Result<Self> {
+    /// The shard's stats, refused unless written in this run's format and,
+    /// where the shard records them, with this run's parameters (`run`).
+    pub fn read(dir: &Path, run: &serde_json::Value) -> Result<Self> {
         let path = dir.join("stats.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let stats: ShardStats = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
-        if stats.version != version {
+        if u64::from(stats.version) != run["version"] {
             return Err(Error::parse(
                 &path,
-                format!("shard version {} (this run writes {version})", stats.version),
+                format!("shard version {} (this run writes {})", stats.version, run["version"]),
+            ));
+        }
+        if !stats.run.is_null() && stats.run != *run {
+            let differ = |key: &str| {
+                let (old, new) = (&stats.run[key], &run[key]);
+                match (old.as_object(), new.as_object()) {
+                    (Some(o), Some(n)) => o
+                        .keys()
+                        .chain(n.keys().filter(|k| !o.contains_key(*k)))
+                        .filter(|k| o.get(*k) != n.get(*k))
+                        .map(|k| {
+                            format!(
+                                "{k} {}, now {}",
+                                o.get(k).unwrap_or(&Value::Null),
+                                n.get(k).unwrap_or(&Value::Null)
+                            )
+                        })
+                        .collect(),
+                    _ if old != new => vec![format!("{key} {old}, now {new}")],
+                    _ => vec![],
+                }
+            };
+            let changes: Vec<String> = ["seed", "parameters"].iter().flat_map(|k| differ(k)).collect();
+            return Err(Error::parse(
+                dir,
+                format!(
+                    "written by a run with other parameters ({}): delete it, or resume with the parameters it was made with",
+                    changes.join("; ")
+                ),
             ));
         }
         Ok(stats)
@@ -134,7 +171,7 @@ fn shape_error(e: ndarray::ShapeError) -> Error {
 }
 
 /// Writes one shard directory atomically: files go to `.name.tmp`, which is renamed.
-pub fn write_shard(dir: &Path, rows: &Rows, version: u32) -> Result<()> {
+pub fn write_shard(dir: &Path, rows: &Rows, run: &serde_json::Value) -> Result<()> {
     let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("shard");
     let tmp = dir.with_file_name(format!(".{name}.tmp"));
     let _ = std::fs::remove_dir_all(&tmp);
@@ -162,7 +199,7 @@ pub fn write_shard(dir: &Path, rows: &Rows, version: u32) -> Result<()> {
     let instances = tmp.join("instances.tsv");
     std::fs::write(&instances, rows.instances.join("\n") + "\n").map_err(|e| Error::io(&instances, e))?;
     let stats = tmp.join("stats.json");
-    let json = serde_json::to_string_pretty(&ShardStats::of(rows, version)).expect("stats serialise");
+    let json = serde_json::to_string_pretty(&ShardStats::of(rows, run)).expect("stats serialise");
     std::fs::write(&stats, json).map_err(|e| Error::io(&stats, e))?;
     std::fs::rename(&tmp, dir).map_err(|e| Error::io(dir, e))
 }
@@ -179,21 +216,11 @@ pub fn remove_partial(out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes `manifest.json`: version, seed, parameters, counts and the per-column
-/// statistics of the training split.
-pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> Result<()> {
-    let mut features = Moments::new(FEATURES.len());
-    let mut exits = Moments::new(3);
-    let mut absorption = Moments::new(1);
-    for s in shards {
-        features.merge(&s.features);
-        exits.merge(&s.exits);
-        absorption.merge(&s.absorption);
-    }
-    let sum = |f: fn(&ShardStats) -> usize| shards.iter().map(f).sum::<usize>();
-    let manifest = serde_json::json!({
+/// What a run's shards depend on: format version, seed and generation
+/// parameters. It opens the manifest and is recorded in every shard.
+pub fn run_parameters(params: &GenParams) -> serde_json::Value {
+    serde_json::json!({
         "version": params.frame.version(),
-        "generator": "sss gen-data",
         "seed": params.seed,
         "parameters": {
             "configs": params.configs,
@@ -209,7 +236,25 @@ pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> 
             "procedural_families": super::shapes::FAMILIES,
             "meshes": params.meshes.iter().map(|m| serde_json::json!({"name": m.mesh.name, "validation": m.validation})).collect::<Vec<_>>(),
             "skipped_meshes": params.skipped_meshes,
-        },
+        }
+    })
+}
+
+/// Writes `manifest.json`: version, seed, parameters, counts and the per-column
+/// statistics of the training split.
+pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> Result<()> {
+    let mut features = Moments::new(FEATURES.len());
+    let mut exits = Moments::new(3);
+    let mut absorption = Moments::new(1);
+    for s in shards {
+        features.merge(&s.features);
+        exits.merge(&s.exits);
+        absorption.merge(&s.absorption);
+    }
+    let sum = |f: fn(&ShardStats) -> usize| shards.iter().map(f).sum::<usize>();
+    let mut manifest = run_parameters(params);
+    manifest["generator"] = "sss gen-data".into();
+    let rest = serde_json::json!({
         "layout": {
             "features": FEATURES,
             "features_note": params.frame.features_note(),
@@ -238,6 +283,9 @@ pub fn write_manifest(out: &Path, params: &GenParams, shards: &[ShardStats]) -> 
             }
         }
     });
+    for (key, value) in rest.as_object().expect("an object") {
+        manifest[key] = value.clone();
+    }
     let path = out.join("manifest.json");
     write_atomically(&path, |tmp| {
         std::fs::write(
