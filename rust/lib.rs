@@ -19,3 +19,7 @@ pub mod trace;
 pub mod volpath;
 
 pub use error::{Error, Result};
+
+/// Most worker threads a binary's `--threads` accepts: each is an OS thread,
+/// so more than this is a typo, not a machine.
+pub const MAX_THREADS: usize = 4096;

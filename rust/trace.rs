@@ -311,12 +311,31 @@ impl Prepared {
     }
 }
 
-/// Runs the experiment.
-pub fn run(config: &TraceConfig) -> Result<TraceStats> {
-    if config.paths == 0 {
-        return Err(Error::Other("--paths must be at least 1".into()));
+/// Most paths one run traces: their exits are kept in memory.
+pub const MAX_PATHS: usize = 1 << 24;
+
+fn check(config: &TraceConfig) -> Result<()> {
+    if !(1..=MAX_PATHS).contains(&config.paths) {
+        return Err(Error::Other(format!(
+            "--paths {}: expected 1 to {MAX_PATHS}",
+            config.paths
+        )));
     }
     crate::error::check_range("eta", config.eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
+    Ok(())
+}
+
+/// A run in which no entry was accepted has nothing to report: an error, not zeros.
+fn all_rejected(rejected: usize) -> Error {
+    Error::Other(format!(
+        "all {rejected} entries rejected (the beam met the back of the fitted polynomial): \
+         try --boundary mesh, another --theta or --uniform"
+    ))
+}
+
+/// Runs the experiment.
+pub fn run(config: &TraceConfig) -> Result<TraceStats> {
+    check(config)?;
     let start = Instant::now();
     let prepared = prepare(config, false)?;
     // A beam at one point enters the same way every time: fit and refract once.
@@ -333,6 +352,9 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
             run_chunk(config, &prepared, fixed, n, &mut rng)
         })
         .try_reduce(TraceStats::default, |a, b| Ok(a.merge(b)))?;
+    if stats.paths == 0 {
+        return Err(all_rejected(stats.rejected_entries));
+    }
     stats.seconds = start.elapsed().as_secs_f64();
     Ok(stats)
 }
@@ -551,10 +573,7 @@ impl Prepared {
 /// model itself does with the experiment.
 pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfModel) -> Result<ModelTraceStats> {
     use crate::inference::ask::{self, Ask};
-    if config.paths == 0 {
-        return Err(Error::Other("--paths must be at least 1".into()));
-    }
-    crate::error::check_range("eta", config.eta, 1.0, 4.0, "a relative index of refraction in [1, 4]")?;
+    check(config)?;
     let start = Instant::now();
     let prepared = prepare(config, true)?;
     let entries: Vec<Option<ModelEntry>> = if config.incidence.uniform {
@@ -578,6 +597,9 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
     };
     let entries: Vec<ModelEntry> = entries.into_iter().flatten().collect();
     stats.paths = entries.len();
+    if stats.paths == 0 {
+        return Err(all_rejected(stats.rejected_entries));
+    }
     let medium = &config.medium;
     let material = [
         medium.effective_albedo() as f32,

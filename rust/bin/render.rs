@@ -73,6 +73,12 @@ fn run(cli: Cli) -> Result<()> {
     let threads = cli
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if threads > sss::MAX_THREADS {
+        return Err(Error::Other(format!(
+            "--threads {threads}: expected 0 (all cores) to {}",
+            sss::MAX_THREADS
+        )));
+    }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()

@@ -55,8 +55,9 @@ struct StressArgs {
     /// Run only the cells whose label contains this (e.g. `scale`, `random 7`).
     #[arg(long)]
     cells: Option<String>,
-    /// Samples per pixel of every run, instead of each cell's own choice.
-    #[arg(long)]
+    /// Samples per pixel of every run, instead of each cell's own choice (at
+    /// least 2: the energy check needs a standard error).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(2..))]
     spp: Option<u32>,
 }
 
@@ -66,6 +67,9 @@ fn stress(args: &StressArgs) -> Result<()> {
     let mut cells = sss::stress::sweep(args.reduced);
     if let Some(filter) = &args.cells {
         cells.retain(|c| c.label.contains(filter.as_str()));
+        if cells.is_empty() {
+            return Err(Error::Other(format!("--cells '{filter}' matches no cell of the sweep")));
+        }
     }
     let bar = ProgressBar::new((cells.len() * Method::ALL.len()) as u64).with_style(
         ProgressStyle::with_template("stress {bar:40} {pos}/{len} runs {msg} eta {eta}").expect("valid template"),
@@ -196,8 +200,9 @@ fn fit(args: &FitArgs) -> Result<()> {
     let topology = mesh.topology();
     if !topology.is_closed() {
         eprintln!(
-            "warning: {}: open mesh ({} boundary edges); its descriptors describe a surface, not a volume",
-            mesh.name, topology.boundary_edges
+            "warning: {}: not a closed volume ({} boundary, {} non-manifold, {} inconsistently oriented edges); \
+             its descriptors describe a surface, not a volume",
+            mesh.name, topology.boundary_edges, topology.non_manifold_edges, topology.inconsistent_edges
         );
     }
     let medium = args.medium.medium()?;
@@ -593,6 +598,13 @@ struct BenchInferArgs {
 fn bench_infer(args: &BenchInferArgs) -> Result<()> {
     use sss::inference::throughput::{peak_flops_per_core, samples_per_second, Mode};
     use sss::inference::{NativeBackend, OrtBackend};
+    sss::error::check_range(
+        "seconds",
+        args.seconds,
+        1e-3,
+        3600.0,
+        "seconds per cell in [0.001, 3600]",
+    )?;
     let budget = std::time::Duration::from_secs_f64(args.seconds);
     let (peak, isa) = peak_flops_per_core();
     // Resolved once, so the fallback is said once and not per thread count.
@@ -663,6 +675,13 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(threads) = cli.threads.filter(|&t| t > sss::MAX_THREADS) {
+        eprintln!(
+            "error: --threads {threads}: expected 0 (all cores) to {}",
+            sss::MAX_THREADS
+        );
+        return ExitCode::FAILURE;
+    }
     if let Some(threads) = cli.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global() {
             eprintln!("error: --threads {threads}: {e}");

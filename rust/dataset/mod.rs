@@ -188,6 +188,18 @@ impl GenParams {
         positive("configs", self.configs)?;
         positive("exits_per_config", self.exits_per_config)?;
         positive("absorption_paths", self.absorption_paths)?;
+        // Each config's exits and paths are held in memory at once.
+        for (name, v) in [
+            ("exits", self.exits_per_config),
+            ("absorption_paths", self.absorption_paths),
+        ] {
+            if v > MAX_PER_CONFIG {
+                return Err(Error::Other(format!(
+                    "--{} {v}: expected 1 to {MAX_PER_CONFIG}",
+                    name.replace('_', "-")
+                )));
+            }
+        }
         positive("configs_per_instance", self.configs_per_instance)?;
         positive("validation_every", self.validation_every)?;
         if self.shard_configs == 0 || !self.shard_configs.is_multiple_of(self.configs_per_instance) {
@@ -387,6 +399,9 @@ fn cosine_direction(n: DVec3, u: [f64; 2]) -> DVec3 {
     let z = (1.0 - u[0]).max(0.0).sqrt();
     (frame_from_z(n) * DVec3::new(r * phi.cos(), r * phi.sin(), z)).normalize()
 }
+
+/// Most exits and absorption paths per config (the evaluation sets use 16 384 exits).
+pub const MAX_PER_CONFIG: usize = 1 << 20;
 
 fn shard_name(index: usize) -> String {
     format!("shard-{index:05}")
