@@ -92,7 +92,7 @@ fn random_walk(c: &mut Criterion) {
     let direction = enter(-DVec3::Z, DVec3::Z, ETA).expect("normal incidence");
     for geometry in geometries() {
         let bvh = Bvh::new(&geometry.mesh);
-        let mesh_boundary = MeshBoundary::new(&geometry.mesh, &bvh);
+        let mesh_boundary = MeshBoundary::new(&geometry.mesh, &bvh, geometry.sigma_t);
         let poly_boundary = PolyBoundary { poly: geometry.poly };
         let mut group = c.benchmark_group(format!("trace_path_{}", geometry.name));
         group.sample_size(10);

@@ -188,6 +188,9 @@ fn prepare(config: &TraceConfig, fit_meshes: bool) -> Result<Prepared> {
         TraceShape::Mesh(mesh) => (mesh.clone(), None, None),
     };
     mesh.require_closed()?;
+    if config.boundary == BoundaryKind::Mesh {
+        MeshBoundary::check_resolves(&mesh, config.medium.sigma_t)?;
+    }
     let cloud = match (config.boundary == BoundaryKind::Poly || fit_meshes, exact_poly) {
         (true, None) => {
             let sigma_n = config.medium.sigma_n();
@@ -261,7 +264,7 @@ impl Prepared {
                 let direction = enter(d, n, config.eta)?;
                 Ok(Some(Entry {
                     world_point: x,
-                    start: MeshBoundary::new(&self.mesh, &self.bvh).entry_point(x, n),
+                    start: MeshBoundary::new(&self.mesh, &self.bvh, config.medium.sigma_t).entry_point(x, n),
                     direction,
                     origin: DVec3::ZERO,
                     scale: 1.0,
@@ -367,7 +370,7 @@ fn run_chunk(
     rng: &mut Pcg64Mcg,
 ) -> Result<TraceStats> {
     let mut stats = TraceStats::default();
-    let mesh_boundary = MeshBoundary::new(&prepared.mesh, &prepared.bvh);
+    let mesh_boundary = MeshBoundary::new(&prepared.mesh, &prepared.bvh, config.medium.sigma_t);
     for _ in 0..n {
         let entry = match fixed {
             Some(entry) => entry,

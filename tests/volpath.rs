@@ -459,6 +459,25 @@ fn poly_and_mesh_agree_on_a_sphere() {
     }
 }
 
+/// A mean free path of 1e-4 R: the mesh walk's offset from the surface is a
+/// share of the mean free path, not of the mesh, where f32 allows (with 1e-5 of
+/// the mesh it reflected 9% less here). Past what f32 resolves, it refuses.
+#[test]
+fn poly_and_mesh_agree_on_a_dense_sphere() {
+    let case = Case {
+        paths: 20_000,
+        resolution: 16,
+        ..Case::sphere(1.0, 9e3, 0.9, 0.0, 1.0)
+    };
+    let poly = case.run(BoundaryKind::Poly, seed(61));
+    let mesh = case.run(BoundaryKind::Mesh, seed(62));
+    assert_eq!(mesh.leaked, 0);
+    assert_fractions_agree(&poly, &mesh, "reflected", &format!("{case:?}"));
+    let too_dense = Case { sigma_t: 2e4, ..case };
+    let err = run(&too_dense.config(BoundaryKind::Mesh, 1)).unwrap_err().to_string();
+    assert!(err.contains("f32 geometry resolves"), "{err}");
+}
+
 #[test]
 fn poly_and_mesh_agree_on_a_slab() {
     let cases = [
@@ -848,7 +867,7 @@ fn run_cost_per_path_does_not_grow_with_the_mesh() {
     use sss::volpath::MeshBoundary;
     let mesh = sphere_mesh(1.0, SPHERE_RESOLUTION);
     let bvh = Bvh::new(&mesh);
-    let mesh_boundary = MeshBoundary::new(&mesh, &bvh);
+    let mesh_boundary = MeshBoundary::new(&mesh, &bvh, 5.0);
     let poly_boundary = PolyBoundary { poly: sphere_poly(1.0) };
     let walk = WalkMedium::new(5.0, 0.9, 0.3, 1.0).expect("medium");
     let mut failures = Vec::new();

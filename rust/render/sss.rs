@@ -213,6 +213,9 @@ impl Subsurface {
             for c in 0..count {
                 let m = Medium::new(medium.sigma_t[c], medium.albedo[c], medium.g).map_err(context)?;
                 let walk = WalkMedium::new(m.sigma_t, m.albedo, m.g, medium.eta).map_err(context)?;
+                if matches!(method, Method::Volpath | Method::VolpathDiffuse) {
+                    MeshBoundary::check_resolves(&object.mesh, m.sigma_t).map_err(context)?;
+                }
                 let sigma_n = m.sigma_n();
                 let descriptors = if method.needs_descriptors() {
                     Some(VertexDescriptors::precompute(
@@ -444,9 +447,9 @@ impl Subsurface {
             .par_iter_mut()
             .map(|q| {
                 let object = self.objects[q.object].as_ref().expect("queries name SSS objects");
-                let boundary = MeshBoundary::new(&object.mesh, &object.bvh);
-                let start = boundary.entry_point(q.point.as_dvec3(), q.normal.as_dvec3());
                 let walk = &object.channels[q.channel].walk;
+                let boundary = MeshBoundary::new(&object.mesh, &object.bvh, walk.sigma_t);
+                let start = boundary.entry_point(q.point.as_dvec3(), q.normal.as_dvec3());
                 match trace_path(&boundary, walk, start, q.direction.as_dvec3(), &mut q.rng) {
                     PathOutcome::Exit {
                         position,

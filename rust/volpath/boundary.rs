@@ -8,6 +8,7 @@
 use glam::DVec3;
 
 use crate::descriptor::Cubic;
+use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 
 /// A crossing of the boundary from inside.
@@ -123,21 +124,53 @@ impl Boundary for PolyBoundary {
 pub struct MeshBoundary<'a> {
     mesh: &'a TriangleMesh,
     bvh: &'a Bvh,
-    /// Offset from a hit point into the medium. Ray/triangle results carry f32
-    /// error relative to the vertex magnitudes (~6e-8 of the largest coordinate),
-    /// so the offset is 1e-5 of that: clear of the error with a wide margin. No
-    /// absolute floor: on a 1e-3 object one would exceed the mean free path.
+    /// Offset from a hit point into the medium ([`MeshBoundary::new`]).
     epsilon: f64,
 }
 
+/// Ray/triangle results carry f32 error relative to the vertex magnitudes
+/// (~6e-8 of the largest coordinate): no offset may be smaller than this
+/// share of them.
+const OFFSET_FLOOR: f64 = 1e-6;
+/// Nor larger than this share, a wide margin where the medium allows it.
+const OFFSET_CEILING: f64 = 1e-5;
+/// The offset as a share of the mean free path, where the two above allow:
+/// every vertex it moves is moved by this little of a flight. A fixed share of
+/// the mesh instead (the ceiling alone) made the walk absorb too much once the
+/// mean free path came near it: -10% reflected at sigma_t R = 1e4, all of it
+/// lost at 3e5.
+const OFFSET_FREE_PATHS: f64 = 1e-3;
+
+/// Most sigma_t times a mesh's largest coordinate that the walk inside it
+/// resolves: beyond it the offset's floor is over 2% of a mean free path.
+pub const MAX_OPTICAL_EXTENT: f64 = 0.02 / OFFSET_FLOOR;
+
+fn magnitude((lo, hi): (glam::Vec3, glam::Vec3)) -> f64 {
+    f64::from(lo.abs().max(hi.abs()).max_element())
+}
+
 impl<'a> MeshBoundary<'a> {
-    pub fn new(mesh: &'a TriangleMesh, bvh: &'a Bvh) -> Self {
-        let (lo, hi) = bvh.bounds();
-        let magnitude = f64::from(lo.abs().max(hi.abs()).max_element());
+    /// Refuses a medium whose mean free path is too short for `mesh`'s f32
+    /// coordinates ([`MAX_OPTICAL_EXTENT`]), where the walk would lose light.
+    pub fn check_resolves(mesh: &TriangleMesh, sigma_t: f64) -> Result<()> {
+        let extent = sigma_t * magnitude(mesh.bounds());
+        if extent > MAX_OPTICAL_EXTENT {
+            return Err(Error::Other(format!(
+                "{}: sigma_t {sigma_t} times its largest coordinate is {extent:.3e}, past the {MAX_OPTICAL_EXTENT:.0e} \
+                 that its f32 geometry resolves: express the scene in larger units (a smaller sigma_t)",
+                mesh.name
+            )));
+        }
+        Ok(())
+    }
+
+    /// The boundary of a medium of extinction `sigma_t` inside `mesh`.
+    pub fn new(mesh: &'a TriangleMesh, bvh: &'a Bvh, sigma_t: f64) -> Self {
+        let magnitude = magnitude(bvh.bounds());
         MeshBoundary {
             mesh,
             bvh,
-            epsilon: 1e-5 * magnitude,
+            epsilon: (OFFSET_FREE_PATHS / sigma_t).clamp(OFFSET_FLOOR * magnitude, OFFSET_CEILING * magnitude),
         }
     }
 
