@@ -30,6 +30,10 @@ const MAX_RESOLUTION: u32 = 1024;
 /// so that a tiny sphere far from the others cannot blow up time and memory.
 const MAX_GRID_CELLS: f32 = 256.0;
 
+/// Most spheres of a blobby shape: its field sums every sphere at every grid
+/// point, ~3.5 s per sphere at the default grid (the families draw 2 to 6).
+pub const MAX_BLOBBY_SPHERES: usize = 64;
+
 /// Relative size below which a rounded-box radius counts as 0 (or as the full half
 /// extent): a sliver of rounding that thin would only make f32-degenerate triangles.
 const SNAP: f32 = 1e-4;
@@ -138,11 +142,11 @@ impl Shape {
                 positive("superquadric z", h.z)
             }
             Shape::Blobby { spheres } => {
-                if spheres.is_empty() {
+                if !(1..=MAX_BLOBBY_SPHERES).contains(&spheres.len()) {
                     return Err(Error::InvalidParameter {
                         name: "blobby sphere count",
-                        value: 0.0,
-                        expected: "at least one sphere",
+                        value: spheres.len() as f64,
+                        expected: "1 to 64 spheres",
                     });
                 }
                 for &(centre, radius) in spheres {
@@ -615,8 +619,10 @@ impl FromStr for Shape {
                 let seed = p.get("seed", 0u64)?;
                 let count = p.get("n", 6usize)?;
                 if listed.is_empty() {
-                    if count == 0 {
-                        return Err("blobby: n = 0, expected at least one sphere".into());
+                    if !(1..=MAX_BLOBBY_SPHERES).contains(&count) {
+                        return Err(format!(
+                            "blobby: n = {count}, expected 1 to {MAX_BLOBBY_SPHERES} spheres"
+                        ));
                     }
                     blobby_random(seed, count)
                 } else if seeded {
@@ -1012,6 +1018,8 @@ mod tests {
             ("wedge:tip=-1", "wedge tip"),
             ("superquadric:e1=0", "superquadric e1"),
             ("blobby:n=0", "n = 0"),
+            ("blobby:n=65", "n = 65, expected 1 to 64"),
+            ("blobby:n=4294967295", "n = 4294967295"),
             ("blobby:seed=-1", "'-1'"),
             ("blobby:s=0/0/1", "'0/0/1'"),
             ("blobby:s=0/0/0/-1", "blobby sphere radius"),
