@@ -23,3 +23,16 @@ pub use error::{Error, Result};
 /// Most worker threads a binary's `--threads` accepts: each is an OS thread,
 /// so more than this is a typo, not a machine.
 pub const MAX_THREADS: usize = 4096;
+
+/// Sizes rayon's global pool for a binary's `--threads` (0: all cores).
+pub fn init_threads(threads: usize) -> Result<()> {
+    if threads > MAX_THREADS {
+        return Err(Error::Other(format!(
+            "--threads {threads}: expected 0 (all cores) to {MAX_THREADS}"
+        )));
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .map_err(|e| Error::Other(format!("--threads {threads}: {e}")))
+}

@@ -73,16 +73,7 @@ fn run(cli: Cli) -> Result<()> {
     let threads = cli
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if threads > sss::MAX_THREADS {
-        return Err(Error::Other(format!(
-            "--threads {threads}: expected 0 (all cores) to {}",
-            sss::MAX_THREADS
-        )));
-    }
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build_global()
-        .map_err(|e| Error::Other(format!("thread pool: {e}")))?;
+    sss::init_threads(threads)?;
     let scene = gltf_scene::load(
         &cli.scene,
         &LoadOptions {

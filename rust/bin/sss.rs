@@ -675,18 +675,9 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(threads) = cli.threads.filter(|&t| t > sss::MAX_THREADS) {
-        eprintln!(
-            "error: --threads {threads}: expected 0 (all cores) to {}",
-            sss::MAX_THREADS
-        );
+    if let Some(Err(e)) = cli.threads.map(sss::init_threads) {
+        eprintln!("error: {e}");
         return ExitCode::FAILURE;
-    }
-    if let Some(threads) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global() {
-            eprintln!("error: --threads {threads}: {e}");
-            return ExitCode::FAILURE;
-        }
     }
     let result = match &cli.command {
         Command::Fit(args) => fit(args),
