@@ -188,9 +188,6 @@ fn prepare(config: &TraceConfig, fit_meshes: bool) -> Result<Prepared> {
         TraceShape::Mesh(mesh) => (mesh.clone(), None, None),
     };
     mesh.require_closed()?;
-    if config.boundary == BoundaryKind::Mesh {
-        MeshBoundary::check_resolves(&mesh, config.medium.sigma_t)?;
-    }
     let cloud = match (config.boundary == BoundaryKind::Poly || fit_meshes, exact_poly) {
         (true, None) => {
             let sigma_n = config.medium.sigma_n();
@@ -328,11 +325,11 @@ fn check(config: &TraceConfig) -> Result<()> {
     Ok(())
 }
 
-/// A run in which no entry was accepted has nothing to report: an error, not zeros.
-fn all_rejected(rejected: usize) -> Error {
+/// A run in which no entry was accepted has nothing to report: an error, not
+/// zeros. `remedies`: the options that would enter elsewhere or otherwise.
+fn all_rejected(rejected: usize, remedies: &str) -> Error {
     Error::Other(format!(
-        "all {rejected} entries rejected (the beam met the back of the fitted polynomial): \
-         try --boundary mesh, another --theta or --uniform"
+        "all {rejected} entries rejected (the beam met the back of the fitted polynomial): try {remedies}"
     ))
 }
 
@@ -341,6 +338,9 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
     check(config)?;
     let start = Instant::now();
     let prepared = prepare(config, false)?;
+    if config.boundary == BoundaryKind::Mesh {
+        MeshBoundary::check_resolves(&prepared.mesh, config.medium.sigma_t)?;
+    }
     // A beam at one point enters the same way every time: fit and refract once.
     let fixed = match config.incidence.uniform {
         false => Some(prepared.entry(config, &mut Pcg64Mcg::seed_from_u64(config.seed))?),
@@ -356,7 +356,10 @@ pub fn run(config: &TraceConfig) -> Result<TraceStats> {
         })
         .try_reduce(TraceStats::default, |a, b| Ok(a.merge(b)))?;
     if stats.paths == 0 {
-        return Err(all_rejected(stats.rejected_entries));
+        return Err(all_rejected(
+            stats.rejected_entries,
+            "--boundary mesh, another --theta or --uniform",
+        ));
     }
     stats.seconds = start.elapsed().as_secs_f64();
     Ok(stats)
@@ -601,7 +604,8 @@ pub fn run_model(config: &TraceConfig, model: &mut dyn crate::inference::BssrdfM
     let entries: Vec<ModelEntry> = entries.into_iter().flatten().collect();
     stats.paths = entries.len();
     if stats.paths == 0 {
-        return Err(all_rejected(stats.rejected_entries));
+        // The model reads the fitted polynomial whatever --boundary says.
+        return Err(all_rejected(stats.rejected_entries, "another --theta or --uniform"));
     }
     let medium = &config.medium;
     let material = [
