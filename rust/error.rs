@@ -16,6 +16,13 @@ pub enum Error {
         vertex: usize,
         value: [f32; 3],
     },
+    #[error("{mesh}: vertex {vertex} at {value:?} is beyond +-{limit:e}, where products of coordinates overflow f32 (rescale the mesh)")]
+    HugeCoordinate {
+        mesh: String,
+        vertex: usize,
+        value: [f32; 3],
+        limit: f32,
+    },
     #[error("{mesh}: face {face} references vertex {index}, but the mesh has {count} vertices")]
     BadIndex {
         mesh: String,

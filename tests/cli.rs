@@ -66,6 +66,18 @@ fn counts_that_would_exhaust_the_machine_are_refused() {
 }
 
 #[test]
+fn a_folder_is_not_a_mesh() {
+    let dir = std::env::temp_dir().join(format!("sss-cli-folder-{}.obj", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.to_str().unwrap();
+    refuses(
+        &["fit", path, "--sigma-t", "1", "--albedo", "0.5"],
+        "a folder, not a mesh file",
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn bad_timings_and_empty_selections_are_refused() {
     refuses(&["bench-infer", "--seconds=-1"], "invalid seconds = -1");
     refuses(&["bench-infer", "--seconds", "nan"], "invalid seconds = NaN");

@@ -440,6 +440,44 @@ fn broken_files_are_refused() {
         |j| j["meshes"][0]["primitives"][0]["mode"] = json!(1),
         &["mesh 'ball'", "triangle"],
     );
+
+    // The same scene as binary glTF loads; cut short anywhere, it is named truncated
+    // (the gltf crate says only "failed to fill whole buffer").
+    let glb = binary(&edited("glb", |_| {}));
+    assert_eq!(media(&load(&glb, &LoadOptions::default()).unwrap()).len(), 2);
+    let bytes = std::fs::read(&glb).unwrap();
+    for cut in [6, 100, bytes.len() / 2, bytes.len() - 4] {
+        std::fs::write(&glb, &bytes[..cut]).unwrap();
+        let message = match load(&glb, &LoadOptions::default()) {
+            Ok(_) => panic!("cut at {cut}: loaded"),
+            Err(e) => e.to_string(),
+        };
+        assert!(message.contains("truncated binary glTF"), "cut at {cut}: {message}");
+    }
+    std::fs::remove_dir_all(glb.parent().unwrap()).unwrap();
+}
+
+/// A `.glb` beside `gltf`: its JSON with the one buffer embedded as the BIN chunk.
+fn binary(gltf: &Path) -> PathBuf {
+    let mut json: Value = serde_json::from_slice(&std::fs::read(gltf).unwrap()).unwrap();
+    let mut bin = std::fs::read(gltf.with_extension("bin")).unwrap();
+    json["buffers"] = json!([{ "byteLength": bin.len() }]);
+    let mut text = serde_json::to_vec(&json).unwrap();
+    text.resize(text.len().next_multiple_of(4), b' ');
+    bin.resize(bin.len().next_multiple_of(4), 0);
+    let mut out = Vec::new();
+    let total = 12 + 8 + text.len() + 8 + bin.len();
+    for word in [0x4654_6C67, 2, total as u32, text.len() as u32, 0x4E4F_534A] {
+        out.extend_from_slice(&u32::to_le_bytes(word));
+    }
+    out.extend_from_slice(&text);
+    for word in [bin.len() as u32, 0x004E_4942] {
+        out.extend_from_slice(&u32::to_le_bytes(word));
+    }
+    out.extend_from_slice(&bin);
+    let path = gltf.with_extension("glb");
+    std::fs::write(&path, out).unwrap();
+    path
 }
 
 /// The accessor of the first primitive's `attribute` (or its "indices").

@@ -14,6 +14,9 @@ use crate::error::{Error, Result};
 /// Loads a mesh file by extension, merging all its objects (for glTF: every mesh
 /// instance of the default scene, in world space) into one mesh.
 pub fn load_mesh(path: &Path) -> Result<TriangleMesh> {
+    if path.is_dir() {
+        return Err(Error::parse(path, "a folder, not a mesh file"));
+    }
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
@@ -107,9 +110,9 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
 /// textures), and a buffer that cannot be read is named by its URI.
 pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>)> {
     let parse = |e: gltf::Error| Error::parse(path, e.to_string());
-    let file = std::fs::File::open(path).map_err(|e| Error::parse(path, e.to_string()))?;
-    let gltf::Gltf { document, mut blob } =
-        gltf::Gltf::from_reader_without_validation(std::io::BufReader::new(file)).map_err(parse)?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    check_glb_length(path, &bytes)?;
+    let gltf::Gltf { document, mut blob } = gltf::Gltf::from_slice_without_validation(&bytes).map_err(parse)?;
     check_position_accessors(path, document.as_json())?;
     let document = gltf::Document::from_json(document.into_json()).map_err(parse)?;
     let base = path.parent().unwrap_or(Path::new("."));
@@ -134,6 +137,33 @@ pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Dat
         buffers.push(data);
     }
     Ok((document, buffers))
+}
+
+/// A binary glTF's header declares the file's length; the gltf crate reads
+/// chunks without comparing it and reports a cut-off file as "failed to fill
+/// whole buffer", which names neither the cause nor the file's state.
+fn check_glb_length(path: &Path, bytes: &[u8]) -> Result<()> {
+    if !bytes.starts_with(b"glTF") {
+        return Ok(());
+    }
+    let declared = bytes.get(8..12).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes);
+    match declared {
+        Some(declared) if declared as usize <= bytes.len() => Ok(()),
+        Some(declared) => Err(Error::parse(
+            path,
+            format!(
+                "truncated binary glTF: its header declares {declared} bytes, the file has {}",
+                bytes.len()
+            ),
+        )),
+        None => Err(Error::parse(
+            path,
+            format!(
+                "truncated binary glTF: {} bytes, shorter than its 12-byte header",
+                bytes.len()
+            ),
+        )),
+    }
 }
 
 /// gltf-json 1.4.1 validates a primitive's POSITION accessor by indexing the

@@ -40,6 +40,10 @@ impl Topology {
     }
 }
 
+/// Largest coordinate magnitude accepted: edge cross products (areas, normals,
+/// ray-triangle determinants) multiply two coordinates, and f32 overflows at 3.4e38.
+pub const MAX_COORDINATE: f32 = 1e18;
+
 /// Relative area below which a triangle counts as degenerate: |e1 x e2| <= eps * |e1| |e2|.
 const DEGENERATE_SINE: f32 = 1e-7;
 
@@ -58,6 +62,14 @@ impl TriangleMesh {
                 mesh: name,
                 vertex,
                 value: positions[vertex].to_array(),
+            });
+        }
+        if let Some(vertex) = positions.iter().position(|p| p.abs().max_element() > MAX_COORDINATE) {
+            return Err(Error::HugeCoordinate {
+                mesh: name,
+                vertex,
+                value: positions[vertex].to_array(),
+                limit: MAX_COORDINATE,
             });
         }
         let count = positions.len();
@@ -279,6 +291,19 @@ mod tests {
         p[2].y = f32::NAN;
         let err = TriangleMesh::new("nan.obj", p, i, None).unwrap_err().to_string();
         assert!(err.contains("nan.obj") && err.contains("vertex 2"), "{err}");
+    }
+
+    #[test]
+    fn coordinates_near_the_f32_limit_are_refused_not_dropped() {
+        let (p, i) = tetrahedron();
+        let large: Vec<Vec3> = p.iter().map(|&v| v * 1e17).collect();
+        let mesh = TriangleMesh::new("large", large, i.clone(), None).unwrap();
+        assert_eq!(mesh.dropped_degenerate, 0);
+        assert!(mesh.area().is_finite() && mesh.area() > 0.0);
+        // At 1e38 every cross product overflows: formerly "no non-degenerate triangles".
+        let huge: Vec<Vec3> = p.iter().map(|&v| v * 1e38).collect();
+        let err = TriangleMesh::new("huge.obj", huge, i, None).unwrap_err().to_string();
+        assert!(err.contains("huge.obj") && err.contains("overflow"), "{err}");
     }
 
     #[test]
