@@ -159,6 +159,52 @@ fn resume_with_other_parameters_is_refused() {
     assert!(out.join("shard-00001").is_dir());
 }
 
+/// A finished shard whose arrays were damaged after it was renamed into place
+/// (cut short, or replaced by another shape) is not kept by a resume.
+#[test]
+fn resume_refuses_damaged_shards() {
+    let out = scratch("damaged");
+    gen(&out, 512, 2, &["--exits", "4"]);
+    std::fs::remove_dir_all(out.join("shard-00001")).unwrap();
+    let features = out.join("shard-00000").join("features.npy");
+    let intact = std::fs::read(&features).unwrap();
+    let resume = || {
+        let output = sss()
+            .args([
+                "gen-data",
+                "--configs",
+                "512",
+                "--shard-configs",
+                "256",
+                "--exits",
+                "4",
+                "--seed",
+                "7",
+            ])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(!output.status.success(), "resumed over a damaged shard");
+        String::from_utf8_lossy(&output.stderr).into_owned()
+    };
+    std::fs::write(&features, &intact[..intact.len() - 4]).unwrap();
+    let stderr = resume();
+    assert!(
+        stderr.contains("features.npy") && stderr.contains("bytes, where its shape"),
+        "{stderr}"
+    );
+    let exits = out.join("shard-00000").join("exits.npy");
+    std::fs::copy(out.join("shard-00000").join("absorption.npy"), &exits).unwrap();
+    std::fs::write(&features, &intact).unwrap();
+    let stderr = resume();
+    assert!(
+        stderr.contains("exits.npy") && stderr.contains("but its stats.json describes"),
+        "{stderr}"
+    );
+    assert!(!out.join("shard-00001").exists(), "generated a shard");
+}
+
 #[test]
 fn meshes_folder_with_open_and_broken_meshes() {
     let meshes = scratch("meshes");

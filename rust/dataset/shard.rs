@@ -1,8 +1,10 @@
 //! Shards and the manifest: written to a temporary name and renamed into
 //! place, so a killed run leaves finished shards and nothing half-written.
 
+use std::io::Seek;
 use std::path::Path;
 
+use ndarray_npy::npy::header::Header;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -155,8 +157,49 @@ impl ShardStats {
                 ),
             ));
         }
+        let rows = [stats.samples];
+        for (name, shape) in [
+            ("features.npy", [stats.samples, FEATURES.len()].as_slice()),
+            ("exits.npy", &[stats.samples, 3]),
+            ("absorption.npy", &rows),
+            ("config_index.npy", &rows),
+            ("split.npy", &rows),
+            ("configs.npy", &[stats.configs, CONFIG_COLUMNS.len()]),
+        ] {
+            check_npy(&dir.join(name), shape)?;
+        }
         Ok(stats)
     }
+}
+
+/// Checks that a finished shard's array has the shape its stats.json records
+/// and all of its bytes: a file cut short after the shard was renamed into
+/// place (a full disk, an interrupted copy) would otherwise be kept by a resume.
+fn check_npy(path: &Path, shape: &[usize]) -> Result<()> {
+    let bad = |message: String| Error::parse(path, format!("{message}; delete the shard to regenerate it"));
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let header = Header::from_reader(&mut file).map_err(|e| bad(format!("unreadable .npy header ({e})")))?;
+    if header.shape != shape {
+        return Err(bad(format!(
+            "shape {:?}, but its stats.json describes {shape:?}",
+            header.shape
+        )));
+    }
+    // The descriptor is a numpy type string such as '<f4': the item size is its number.
+    let item = header
+        .type_descriptor
+        .as_string()
+        .and_then(|d| d.get(2..)?.parse::<u64>().ok())
+        .ok_or_else(|| bad(format!("unexpected dtype {}", header.type_descriptor)))?;
+    let data_start = file.stream_position().map_err(|e| Error::io(path, e))?;
+    let expected = data_start + item * shape.iter().product::<usize>() as u64;
+    let actual = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if actual != expected {
+        return Err(bad(format!(
+            "{actual} bytes, where its shape {shape:?} takes {expected}"
+        )));
+    }
+    Ok(())
 }
 
 fn npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
