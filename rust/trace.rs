@@ -90,7 +90,7 @@ pub struct TraceStats {
     pub leaked: usize,
     /// Slab mesh only: exits through the box's sides (also counted by height).
     pub side_exits: usize,
-    /// Entries skipped because the beam met the back of the fitted polynomial.
+    /// Entries skipped because the beam met the back of the (exact or fitted) polynomial.
     pub rejected_entries: usize,
     /// Scattering vertices summed over all paths.
     pub bounces: u64,
@@ -256,7 +256,7 @@ impl Prepared {
         let Some((x, n)) = self.entry_point(&config.incidence, rng) else {
             return Ok(None);
         };
-        match (config.boundary, self.exact_poly, &self.cloud) {
+        match (config.boundary, self.exact_at(x), &self.cloud) {
             (BoundaryKind::Mesh, _, _) => {
                 let direction = enter(d, n, config.eta)?;
                 Ok(Some(Entry {
@@ -269,14 +269,25 @@ impl Prepared {
                     poly: None,
                 }))
             }
-            (BoundaryKind::Poly, Some(poly), _) => {
-                let direction = enter(d, n, config.eta)?;
+            (BoundaryKind::Poly, Some((x, exact)), _) => {
+                // Re-centred at the entry and in units of sigma_n, as a fitted
+                // descriptor is: the walk starts exactly on P = 0, and its
+                // precision no longer depends on sigma_t times the shape's size
+                // (a start offset fixed in world units biased it past sigma_t R ~ 1e7).
+                let sigma_n = config.medium.sigma_n();
+                let poly = exact.scaled(sigma_n);
+                let Some(n_poly) = poly.gradient(DVec3::ZERO).try_normalize() else {
+                    return Ok(None);
+                };
+                if d.dot(n_poly) >= 0.0 {
+                    return Ok(None);
+                }
                 Ok(Some(Entry {
                     world_point: x,
-                    start: x + direction * 1e-9,
-                    direction,
-                    origin: DVec3::ZERO,
-                    scale: 1.0,
+                    start: DVec3::ZERO,
+                    direction: enter(d, n_poly, config.eta)?,
+                    origin: x,
+                    scale: sigma_n,
                     rotation: DMat3::IDENTITY,
                     poly: Some(poly),
                 }))
@@ -329,7 +340,7 @@ fn check(config: &TraceConfig) -> Result<()> {
 /// zeros. `remedies`: the options that would enter elsewhere or otherwise.
 fn all_rejected(rejected: usize, remedies: &str) -> Error {
     Error::Other(format!(
-        "all {rejected} entries rejected (the beam met the back of the fitted polynomial): try {remedies}"
+        "all {rejected} entries rejected (the beam met the back of the polynomial): try {remedies}"
     ))
 }
 
@@ -527,21 +538,24 @@ struct ModelEntry {
 const MODEL_BATCH: usize = 1 << 16;
 
 impl Prepared {
-    /// The analytic shape's polynomial centred at `x` (on its surface), world units.
-    fn exact_poly_at(&self, x: DVec3) -> Option<Cubic> {
+    /// For an analytic shape, the point of its surface nearest the entry `x`
+    /// (sampled on the tessellation, just inside a sphere) and the polynomial
+    /// centred there, world units.
+    fn exact_at(&self, x: DVec3) -> Option<(DVec3, Cubic)> {
         match self.sphere_radius {
             // (|x + p - c|^2 - R^2) / 2R with |x - c| = R: (|p|^2 + 2 p.(x - c)) / 2R.
             Some(r) => {
-                let to_x = (x - DVec3::new(0.0, 0.0, -r)) / r;
+                let centre = DVec3::new(0.0, 0.0, -r);
+                let to_x = (x - centre).normalize();
                 let mut c = [0.0; 20];
                 c[1..4].copy_from_slice(&to_x.to_array());
                 for k in [4, 7, 9] {
                     c[k] = 0.5 / r;
                 }
-                Some(Cubic(c))
+                Some((centre + r * to_x, Cubic(c)))
             }
             // The slab's polynomial depends on z only, and entries lie on z = 0.
-            None => self.exact_poly,
+            None => self.exact_poly.map(|poly| (x, poly)),
         }
     }
 
@@ -551,8 +565,10 @@ impl Prepared {
             return Ok(None);
         };
         let sigma_n = config.medium.sigma_n();
-        let world = match (self.exact_poly_at(x), &self.cloud) {
-            (Some(exact), _) => exact.scaled(sigma_n),
+        // The model's exits are projected onto the mesh, so the entry stays the
+        // mesh's point; an analytic shape lends only its polynomial.
+        let world = match (self.exact_at(x), &self.cloud) {
+            (Some((_, exact)), _) => exact.scaled(sigma_n),
             (None, Some((cloud, sigma_n))) => fit(cloud, x, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly,
             (None, None) => unreachable!("a point cloud is built for mesh shapes"),
         };

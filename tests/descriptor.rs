@@ -232,7 +232,8 @@ fn degenerate_neighbourhoods_stay_finite() {
     let f = fit(&cloud, DVec3::ZERO, 1.0, DMat3::IDENTITY, &FitOptions::PAPER).unwrap();
     assert_eq!(f.kernel_points, 5);
     assert!(finite(&f.poly) && f.pivot_ratio.is_finite());
-    // No point at all in the kernel: only the regularisers speak.
+    // No point at all in the kernel: the plane of the nearest point's normal
+    // (the regularisers alone would leave no gradient at the centre).
     let f = fit(
         &cloud,
         DVec3::new(0.0, 0.0, 100.0),
@@ -242,7 +243,7 @@ fn degenerate_neighbourhoods_stay_finite() {
     )
     .unwrap();
     assert_eq!(f.kernel_points, 0);
-    assert!(finite(&f.poly));
+    assert_eq!(f.poly, Cubic::plane(DVec3::Z));
     // Collinear points (coplanar in every plane through the line).
     let line: Vec<DVec3> = (0..100).map(|i| DVec3::new(i as f64 * 0.02 - 1.0, 0.0, 0.0)).collect();
     let cloud = PointCloud::from_points(line, vec![DVec3::Z; 100], vec![]);
@@ -303,6 +304,28 @@ fn tessellated_sphere_through_precompute() {
             }
         }
     }
+}
+
+/// A kernel so small against the mesh that the capped cloud leaves it with
+/// fewer points than coefficients: each vertex gets the plane of its normal
+/// (the regularisers alone gave gradients from 0.1 to 1.4 long on this sphere
+/// at sigma_t 1e3), and the stats say why.
+#[test]
+fn kernels_the_capped_cloud_cannot_fill_give_planes() {
+    use sss::descriptor::VertexDescriptors;
+    use sss::geometry::procedural::Shape;
+    let mesh = Shape::Sphere { radius: 1.0 }.mesh(8).unwrap();
+    let sparse = VertexDescriptors::precompute(&mesh, 1e-5, &FitOptions::PAPER, 3).unwrap();
+    assert_eq!(sparse.stats.sparse_fits, mesh.positions.len());
+    for (c, n) in sparse.coeffs.iter().zip(&mesh.normals) {
+        let poly = Cubic(c.map(f64::from));
+        assert!((poly.gradient(DVec3::ZERO) - n.as_dvec3()).length() < 1e-6);
+        assert!(c[4..].iter().all(|&c| c == 0.0));
+    }
+    let warning = sparse.stats.warning().expect("a warning");
+    assert!(warning.contains("capped") && warning.contains("planes"), "{warning}");
+    let dense = VertexDescriptors::precompute(&mesh, 0.1, &FitOptions::PAPER, 3).unwrap();
+    assert_eq!((dense.stats.sparse_fits, dense.stats.warning()), (0, None));
 }
 
 /// The shared test meshes: `open/` ones are reported open, `train/` and `eval/` closed.

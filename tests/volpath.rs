@@ -478,6 +478,41 @@ fn poly_and_mesh_agree_on_a_dense_sphere() {
     assert!(err.contains("f32 geometry resolves"), "{err}");
 }
 
+/// The exact shapes' walk runs in units of sigma_n from the entry, so its
+/// answer cannot depend on how many mean free paths the shape spans once
+/// that is far beyond the walk's reach (a half-space): sigma_t R from 1e4 to
+/// 1e12 gives the same reflected fraction within 3 combined standard errors.
+/// A start offset of 1e-9 world units made it 0.23 instead of 0.41 at 1e9.
+#[test]
+fn the_exact_walk_does_not_drift_with_density() {
+    for (k, base) in [
+        Case::sphere(1.0, 1e4, 0.9, 0.0, 1.0),
+        Case::slab(1.0, 1e4, 0.9, 0.5, 1.5),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let reference = Case { paths: 20_000, ..base }.run(BoundaryKind::Poly, seed(71 + k as u64));
+        let (p0, s0) = reference.fraction(reference.reflected);
+        for sigma_t in [1e9, 1e12] {
+            let dense = Case {
+                sigma_t,
+                paths: 20_000,
+                ..base
+            }
+            .run(BoundaryKind::Poly, seed(73 + k as u64));
+            assert_eq!(dense.leaked, 0);
+            let (p, s) = dense.fraction(dense.reflected);
+            let se = (s0 * s0 + s * s).sqrt();
+            assert!(
+                (p - p0).abs() <= 3.0 * se,
+                "{base:?} at sigma_t {sigma_t}: reflected {p:.4} against {p0:.4} at 1e4 ({:.1} standard errors)",
+                (p - p0).abs() / se
+            );
+        }
+    }
+}
+
 #[test]
 fn poly_and_mesh_agree_on_a_slab() {
     let cases = [

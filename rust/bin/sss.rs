@@ -244,6 +244,9 @@ fn fit(args: &FitArgs) -> Result<()> {
         s.sparse_fits
     );
     println!("max pivot ratio  {:.3e}", s.max_pivot_ratio);
+    if let Some(warning) = s.warning() {
+        eprintln!("warning: {}: {warning}", mesh.name);
+    }
     if let Some(out) = &args.out {
         descriptors.write_npy(out)?;
         println!("wrote            {}", out.display());
@@ -462,7 +465,7 @@ fn print_trace(stats: &TraceStats) {
     }
     if stats.rejected_entries > 0 {
         println!(
-            "rejected     {} entries (beam met the back of the fitted polynomial)",
+            "rejected     {} entries (beam met the back of the polynomial)",
             stats.rejected_entries
         );
     }

@@ -160,6 +160,9 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
         .within::<SquaredEuclidean<f64>>(radius * radius)
         .unsorted()
         .execute();
+    if neighbours.is_empty() {
+        return Ok(planar_fit(cloud, x, local_from_world));
+    }
 
     let mut normal = NormalEquations::default();
     for n in &neighbours {
@@ -202,6 +205,26 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
         mean_normal_angle: mean(angle),
         pivot_ratio,
     })
+}
+
+/// The fit when no sampled point lies within the kernel (a medium so dense
+/// that the capped cloud cannot resolve sigma_n): the plane through x with the
+/// nearest point's normal, the limit of the fit as the kernel shrinks on a
+/// smooth surface. Solving the empty system instead gives the regularisers'
+/// answer, a polynomial with no gradient at x, which no frame can be built on.
+fn planar_fit(cloud: &PointCloud, x: DVec3, local_from_world: DMat3) -> Fit {
+    let nearest = cloud
+        .tree
+        .query(&x.to_array())
+        .nearest_one::<SquaredEuclidean<f64>>()
+        .execute();
+    Fit {
+        poly: Cubic::plane(local_from_world * cloud.normals[nearest.item as usize]),
+        kernel_points: 0,
+        mean_abs_value: 0.0,
+        mean_normal_angle: 0.0,
+        pivot_ratio: 1.0,
+    }
 }
 
 /// Down-weights a mesh-wide constraint at b' by its leverage: cubic monomials

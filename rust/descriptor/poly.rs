@@ -151,6 +151,14 @@ pub const MIRROR: DVec3 = DVec3::new(1.0, -1.0, 1.0);
 pub struct Cubic(pub [f64; N_COEFFS]);
 
 impl Cubic {
+    /// The plane n . p through the origin (for unit n, a descriptor whose
+    /// gradient is n everywhere).
+    pub fn plane(n: DVec3) -> Cubic {
+        let mut c = [0.0; N_COEFFS];
+        c[1..4].copy_from_slice(&n.to_array());
+        Cubic(c)
+    }
+
     pub fn eval(&self, p: DVec3) -> f64 {
         dot(&self.0, &monomials(p))
     }

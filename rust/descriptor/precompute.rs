@@ -10,7 +10,7 @@ use glam::{DMat3, DVec3};
 use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use super::fit::{fit, FitOptions, PointCloud};
+use super::fit::{fit, FitOptions, PointCloud, MAX_POINTS};
 use super::poly::{Cubic, N_COEFFS};
 use crate::error::Result;
 use crate::geometry::TriangleMesh;
@@ -41,6 +41,27 @@ pub struct PrecomputeStats {
     pub max_pivot_ratio: f64,
 }
 
+impl PrecomputeStats {
+    /// What a user should hear about sparse kernels: their descriptors are
+    /// planes whatever the shape there, and why the kernels are sparse.
+    pub fn warning(&self) -> Option<String> {
+        (self.sparse_fits > 0).then(|| {
+            let cause = if self.cloud_points >= MAX_POINTS {
+                format!(
+                    "the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"
+                )
+            } else {
+                "the mesh is thin or sparse there".to_string()
+            };
+            format!(
+                "{} of {} vertices have fewer than {N_COEFFS} points in their kernel ({cause}): \
+                 their descriptors are the planes of their vertex normals",
+                self.sparse_fits, self.vertices
+            )
+        })
+    }
+}
+
 impl VertexDescriptors {
     /// Fits every vertex of `mesh` in parallel, with a progress bar on a terminal.
     pub fn precompute(mesh: &TriangleMesh, sigma_n: f64, options: &FitOptions, seed: u64) -> Result<Self> {
@@ -66,11 +87,21 @@ impl VertexDescriptors {
             sparse_fits: fits.iter().filter(|f| f.kernel_points < N_COEFFS).count(),
             max_pivot_ratio: fits.iter().map(|f| f.pivot_ratio).fold(0.0, f64::max),
         };
-        Ok(VertexDescriptors {
-            sigma_n,
-            coeffs: fits.iter().map(|f| f.poly.to_f32()).collect(),
-            stats,
-        })
+        // Fewer points than coefficients leave the cubic to the regularisers
+        // (gradients from 0.1 to 1.4 in length on a unit sphere at sigma_t 1e3);
+        // the plane of the vertex normal is the fit's limit on a smooth surface.
+        let coeffs = fits
+            .iter()
+            .zip(&mesh.normals)
+            .map(|(f, n)| {
+                if f.kernel_points < N_COEFFS {
+                    Cubic::plane(n.as_dvec3()).to_f32()
+                } else {
+                    f.poly.to_f32()
+                }
+            })
+            .collect();
+        Ok(VertexDescriptors { sigma_n, coeffs, stats })
     }
 
     /// The barycentric blend of the three vertex fits of `face` (world orientation).

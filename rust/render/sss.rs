@@ -218,12 +218,12 @@ impl Subsurface {
                 }
                 let sigma_n = m.sigma_n();
                 let descriptors = if method.needs_descriptors() {
-                    Some(VertexDescriptors::precompute(
-                        &object.mesh,
-                        sigma_n,
-                        &FitOptions::PAPER,
-                        seed ^ c as u64,
-                    )?)
+                    let descriptors =
+                        VertexDescriptors::precompute(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
+                    if let Some(warning) = descriptors.stats.warning() {
+                        eprintln!("warning: material '{}', channel {c}: {warning}", material.name);
+                    }
+                    Some(descriptors)
                 } else {
                     None
                 };
