@@ -640,11 +640,17 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
                     rows.push(serde_json::json!({
                         "backend": backend.name(), "threads": threads, "mode": mode.name(), "batch": batch,
                         "samples_per_second": rate, "gflops": flops / 1e9,
-                        "fraction_of_peak": flops / (peak * threads as f64),
                     }));
                 }
             }
         }
+    }
+    // Measured again after the cells, and the better kept: a peak taken while
+    // another job held the core would make fractions above one.
+    let peak = peak.max(peak_flops_per_core().0);
+    for r in &mut rows {
+        let threads = r["threads"].as_f64().unwrap_or(1.0);
+        r["fraction_of_peak"] = (r["gflops"].as_f64().unwrap_or(0.0) * 1e9 / (peak * threads)).into();
     }
     if args.json {
         println!(

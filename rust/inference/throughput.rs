@@ -108,31 +108,38 @@ pub fn samples_per_second(model: &mut dyn BssrdfModel, mode: Mode, samples: usiz
     Ok(done as f64 / start.elapsed().as_secs_f64())
 }
 
-/// Peak single-precision FLOP/s of one core, measured with 16 independent
-/// chains of vector FMAs (enough to cover FMA latency x throughput on current
-/// x86 cores), and the instruction set used.
+/// Peak single-precision FLOP/s of one core, measured with 12 independent
+/// chains of vector FMAs (enough to cover FMA latency x throughput, 4 x 2, on
+/// current x86 cores, and few enough to stay in registers: with 16, LLVM kept
+/// three AVX-512 chains on the stack, and the loop ran at about half the peak),
+/// and the instruction set used. The best of [`PEAK_REPEATS`] runs, since on a
+/// shared machine a run can only be slowed down.
 pub fn peak_flops_per_core() -> (f64, &'static str) {
     #[cfg(target_arch = "x86_64")]
     {
+        let best = |run: fn() -> f64| (0..PEAK_REPEATS).map(|_| run()).fold(0.0, f64::max);
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the feature was detected.
-            return (unsafe { fma_loop_avx512() }, "AVX-512 FMA");
+            return (best(|| unsafe { fma_loop_avx512() }), "AVX-512 FMA");
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: the features were detected.
-            return (unsafe { fma_loop_avx2() }, "AVX2 FMA");
+            return (best(|| unsafe { fma_loop_avx2() }), "AVX2 FMA");
         }
     }
     (0.0, "unknown")
 }
 
-const FMA_ITERATIONS: usize = 20_000_000;
+/// Runs of the FMA loop, each of [`FMA_ITERATIONS`] (~0.04 s at 100 GFLOP/s).
+const PEAK_REPEATS: usize = 5;
+
+const FMA_ITERATIONS: usize = 10_000_000;
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn fma_loop_avx512() -> f64 {
     use std::arch::x86_64::*;
-    let mut acc = [_mm512_set1_ps(0.0); 16];
+    let mut acc = [_mm512_set1_ps(0.0); 12];
     let (a, b) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
     let start = Instant::now();
     for _ in 0..FMA_ITERATIONS {
@@ -143,7 +150,7 @@ unsafe fn fma_loop_avx512() -> f64 {
     let seconds = start.elapsed().as_secs_f64();
     let sink: f32 = acc.iter().map(|v| _mm512_reduce_add_ps(*v)).sum();
     std::hint::black_box(sink);
-    (FMA_ITERATIONS * 16 * 16 * 2) as f64 / seconds
+    (FMA_ITERATIONS * 12 * 16 * 2) as f64 / seconds
 }
 
 #[cfg(target_arch = "x86_64")]
