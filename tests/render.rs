@@ -301,10 +301,11 @@ fn out_of_range_descriptors_are_clamped() {
 #[test]
 fn render_cli_refuses_bad_input() {
     let missing = std::env::temp_dir().join(format!("sss-render-cli-{}/none.gltf", std::process::id()));
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 5] = [
         (&["--spp", "0"], "--spp"),
         (&["--res", "0"], "--res 0"),
         (&["--time-budget", "nan"], "--time-budget NaN"),
+        (&["--time-budget", "1e300"], "at most"),
         (&[missing.to_str().unwrap()], "none.gltf"),
     ];
     for (args, needle) in cases {

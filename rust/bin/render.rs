@@ -11,6 +11,10 @@ use sss::render::gltf_scene::{self, LoadOptions};
 use sss::render::{Method, RenderOptions, Renderer};
 use sss::{Error, Result};
 
+/// Longest `--time-budget` (about four months): past it `Duration` arithmetic
+/// would overflow, and no render is meant to run that long.
+const MAX_TIME_BUDGET: f64 = 1e7;
+
 #[derive(Parser)]
 #[command(
     name = "render",
@@ -91,10 +95,10 @@ fn run(cli: Cli) -> Result<()> {
         )));
     }
     let time_budget = match cli.time_budget {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
+        Some(s) if s > 0.0 && s <= MAX_TIME_BUDGET => Some(Duration::from_secs_f64(s)),
         Some(s) => {
             return Err(Error::Other(format!(
-                "--time-budget {s}: expected a positive number of seconds"
+                "--time-budget {s:?}: expected a positive number of seconds, at most {MAX_TIME_BUDGET:e}"
             )))
         }
         None => None,
