@@ -96,7 +96,11 @@ def load_eval_set(data: Path, model_frame: str | None = None):
     """(config row, features [23], tracer exits [n, 3]) per config of an evaluation set
     whose incident frame suits a model trained in ``model_frame`` (data.FRAMES; None:
     no model reads the features)."""
-    manifest = read_json(data / "manifest.json")
+    try:
+        # The reader training uses: the same version and column-layout checks.
+        manifest, _ = data_lib.read_manifest(data)
+    except data_lib.DataError as e:
+        sys.exit(f"error: {e}")
     if not manifest["parameters"].get("evaluation"):
         sys.exit(f"{data}: not an evaluation set (make one with `sss gen-data --evaluation`)")
     frame = data_lib.FRAMES.get(manifest["version"])

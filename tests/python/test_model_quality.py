@@ -3,6 +3,7 @@ and its errors on unreadable inputs."""
 
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -43,7 +44,12 @@ def test_mirror_asks_about_the_mirrored_config_and_mirrors_the_exits_back():
 
 def test_unreadable_inputs_exit_naming_the_file(tmp_path):
     (tmp_path / "manifest.json").write_text('{"version": ')
-    with pytest.raises(SystemExit, match=r"manifest\.json: Expecting value"):
+    with pytest.raises(SystemExit, match=r"manifest\.json: not valid JSON"):
+        next(model_quality.load_eval_set(tmp_path))
+    # Read by training's reader: a set of another feature layout is refused, not fed to the model.
+    manifest = {"version": 2, "layout": {"features": ["x"]}, "statistics": {"train": {}}, "shards": []}
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(SystemExit, match=r"manifest\.json: layout\.features is \['x'\]"):
         next(model_quality.load_eval_set(tmp_path))
     with pytest.raises(SystemExit, match=r"model\.json: .*No such file"):
         model_quality.onnx_sampler(tmp_path, steps=0)
