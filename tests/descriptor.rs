@@ -322,10 +322,20 @@ fn kernels_the_capped_cloud_cannot_fill_give_planes() {
         assert!((poly.gradient(DVec3::ZERO) - n.as_dvec3()).length() < 1e-6);
         assert!(c[4..].iter().all(|&c| c == 0.0));
     }
-    let warning = sparse.stats.warning().expect("a warning");
-    assert!(warning.contains("capped") && warning.contains("planes"), "{warning}");
+    let warnings = sparse.stats.warnings();
+    assert!(
+        warnings.len() == 1 && warnings[0].contains("capped") && warnings[0].contains("planes"),
+        "{warnings:?}"
+    );
     let dense = VertexDescriptors::precompute(&mesh, 0.1, &FitOptions::PAPER, 3).unwrap();
-    assert_eq!((dense.stats.sparse_fits, dense.stats.warning()), (0, None));
+    assert_eq!((dense.stats.sparse_fits, dense.stats.warnings()), (0, vec![]));
+    // A kernel wider than the whole sphere (2 across): said, since every fit is of all of it.
+    let wide = VertexDescriptors::precompute(&mesh, 4.0, &FitOptions::PAPER, 3).unwrap();
+    let warnings = wide.stats.warnings();
+    assert!(
+        warnings.len() == 1 && warnings[0].contains("5.000e-1 sigma_n across"),
+        "{warnings:?}"
+    );
 }
 
 /// The shared test meshes: `open/` ones are reported open, `train/` and `eval/` closed.

@@ -244,7 +244,7 @@ fn fit(args: &FitArgs) -> Result<()> {
         s.sparse_fits
     );
     println!("max pivot ratio  {:.3e}", s.max_pivot_ratio);
-    if let Some(warning) = s.warning() {
+    for warning in s.warnings() {
         eprintln!("warning: {}: {warning}", mesh.name);
     }
     if let Some(out) = &args.out {

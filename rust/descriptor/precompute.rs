@@ -39,13 +39,22 @@ pub struct PrecomputeStats {
     pub sparse_fits: usize,
     /// Largest LDL^T pivot ratio seen.
     pub max_pivot_ratio: f64,
+    /// The longest side of the mesh's bounding box, in units of sigma_n.
+    pub extent_sigma_n: f64,
 }
 
+/// Smallest shape, in sigma_n across, that a descriptor describes locally: the
+/// training set's shapes have bounding radii of at least sigma_n
+/// (`GenParams::ratio_range`), so none is much narrower than this.
+const MIN_EXTENT_SIGMA_N: f64 = 1.0;
+
 impl PrecomputeStats {
-    /// What a user should hear about sparse kernels: their descriptors are
-    /// planes whatever the shape there, and why the kernels are sparse.
-    pub fn warning(&self) -> Option<String> {
-        (self.sparse_fits > 0).then(|| {
+    /// What a user should hear about the kernel's size against the mesh: sparse
+    /// kernels (their descriptors are planes whatever the shape there, and why)
+    /// and a kernel wider than the whole mesh (each descriptor is a fit of all of it).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut warnings = Vec::new();
+        if self.sparse_fits > 0 {
             let cause = if self.cloud_points >= MAX_POINTS {
                 format!(
                     "the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"
@@ -53,12 +62,20 @@ impl PrecomputeStats {
             } else {
                 "the mesh is thin or sparse there".to_string()
             };
-            format!(
+            warnings.push(format!(
                 "{} of {} vertices have fewer than {N_COEFFS} points in their kernel ({cause}): \
                  their descriptors are the planes of their vertex normals",
                 self.sparse_fits, self.vertices
-            )
-        })
+            ));
+        }
+        if self.extent_sigma_n < MIN_EXTENT_SIGMA_N {
+            warnings.push(format!(
+                "the mesh is {:.3e} sigma_n across, less than the {MIN_EXTENT_SIGMA_N} of the smallest \
+                 training shapes: every kernel holds all of it, so the descriptors describe no neighbourhood",
+                self.extent_sigma_n
+            ));
+        }
+        warnings
     }
 }
 
@@ -86,6 +103,10 @@ impl VertexDescriptors {
             mean_normal_angle: fits.iter().map(|f| f.mean_normal_angle).sum::<f64>() / n,
             sparse_fits: fits.iter().filter(|f| f.kernel_points < N_COEFFS).count(),
             max_pivot_ratio: fits.iter().map(|f| f.pivot_ratio).fold(0.0, f64::max),
+            extent_sigma_n: {
+                let (lo, hi) = mesh.bounds();
+                f64::from((hi - lo).max_element()) / sigma_n
+            },
         };
         // Fewer points than coefficients leave the cubic to the regularisers
         // (gradients from 0.1 to 1.4 in length on a unit sphere at sigma_t 1e3);

@@ -186,6 +186,8 @@ impl Subsurface {
         let mut objects = Vec::with_capacity(scene.objects.len());
         let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
+        // The precompute's warnings, said once per material (its first object and channel).
+        let mut fit_warned = vec![false; scene.materials.len()];
         for object in &scene.objects {
             let material = &scene.materials[object.material];
             let Surface::Subsurface(medium) = &material.surface else {
@@ -220,8 +222,15 @@ impl Subsurface {
                 let descriptors = if method.needs_descriptors() {
                     let descriptors =
                         VertexDescriptors::precompute(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
-                    if let Some(warning) = descriptors.stats.warning() {
-                        eprintln!("warning: material '{}', channel {c}: {warning}", material.name);
+                    let warnings = descriptors.stats.warnings();
+                    if !warnings.is_empty() && !fit_warned[object.material] {
+                        fit_warned[object.material] = true;
+                        for warning in warnings {
+                            eprintln!(
+                                "warning: material '{}', mesh {}: {warning}",
+                                material.name, object.mesh.name
+                            );
+                        }
                     }
                     Some(descriptors)
                 } else {
