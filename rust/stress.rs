@@ -38,6 +38,14 @@ pub const GAIN_SIGMAS: f64 = 5.0;
 /// estimator (albedo 1, eta 1) has a standard error of 0.
 pub const GAIN_SLACK: f64 = 1e-3;
 
+/// A run with gains is rendered again with another seed at this many times its
+/// samples, and only the gains found again count: a pixel's standard error
+/// from 16 samples of a heavy-tailed estimator can be far too small, so a
+/// 5-sigma gain turns up by chance about once a full sweep (random 14,
+/// volpath-poly: a pixel at 1.206 +- 0.040 with the sweep's seed, 1 of 40
+/// seeds flagged at 16 spp, none of 40 at 64). A real gain persists.
+pub const CONFIRM_SPP_FACTOR: u32 = 4;
+
 /// Environment radiance, hence the furnace's bound on every pixel.
 const ENVIRONMENT: f32 = 1.0;
 
@@ -331,7 +339,11 @@ pub struct CellReport {
     pub cell: Cell,
     pub method: &'static str,
     pub spp: u32,
+    /// The check of the render at `spp` (the confirming one, if any).
     pub check: FurnaceCheck,
+    /// Gains of a first render at `spp / CONFIRM_SPP_FACTOR` that the
+    /// confirming render was made for (None: the first render had none).
+    pub first_gains: Option<usize>,
     /// Non-finite model outputs (dropped by the renderer as lost samples).
     pub model_non_finite: u64,
     pub queries: u64,
@@ -362,32 +374,47 @@ impl CellReport {
 
 /// Renders `cell` with `method` at `spp` samples per pixel (the model from
 /// `model`, native backend) and checks the image.
+/// A run whose image shows gains is confirmed by a second render
+/// ([`CONFIRM_SPP_FACTOR`]), whose check and statistics the report keeps.
 pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<CellReport> {
     let start = Instant::now();
     let scene = cell.scene()?;
-    let options = RenderOptions {
-        width: IMAGE,
-        height: IMAGE,
-        spp: Some(spp),
-        time_budget: None,
-        max_depth: 64,
-        seed: 7,
-        method,
-        model: model.to_path_buf(),
-        backend: BackendChoice::Native,
-        threads: 1,
-        progress: false,
+    let render = |spp: u32, seed: u64| -> Result<(Renderer, _, _)> {
+        let options = RenderOptions {
+            width: IMAGE,
+            height: IMAGE,
+            spp: Some(spp),
+            time_budget: None,
+            max_depth: 64,
+            seed,
+            method,
+            model: model.to_path_buf(),
+            backend: BackendChoice::Native,
+            threads: 1,
+            progress: false,
+        };
+        let mut renderer = Renderer::new(&scene, options)?;
+        let (film, stats) = renderer.render()?;
+        let check = furnace_check(&film.pixels(), &film.standard_errors(), f64::from(ENVIRONMENT));
+        Ok((renderer, (film.spp, check), stats))
     };
-    let mut renderer = Renderer::new(&scene, options)?;
-    let (film, stats) = renderer.render()?;
+    let (first, run) = {
+        let (renderer, (spp, check), stats) = render(spp, 7)?;
+        (check, (renderer, spp, stats))
+    };
+    let (check, (renderer, spp, stats), first_gains) = confirmed(first, run, || {
+        let (renderer, (spp, check), stats) = render(spp * CONFIRM_SPP_FACTOR, 8)?;
+        Ok((check, (renderer, spp, stats)))
+    })?;
     let subsurface = renderer.subsurface();
     let precompute = subsurface.precompute_stats();
     let projects = matches!(method, Method::Learned | Method::VolpathPoly);
     Ok(CellReport {
         cell: cell.clone(),
         method: method.name(),
-        spp: film.spp,
-        check: furnace_check(&film.pixels(), &film.standard_errors(), f64::from(ENVIRONMENT)),
+        spp,
+        check,
+        first_gains,
         model_non_finite: stats.sss.non_finite,
         queries: stats.sss.queries,
         miss_rate: (projects && stats.sss.queries > 0)
@@ -398,6 +425,20 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
         clamped: !subsurface.clamped.is_empty(),
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The check a run is judged by: `first` and its run when it shows no gain,
+/// else those of `again` (the confirming render), with the first's gain count.
+pub fn confirmed<T>(
+    first: FurnaceCheck,
+    run: T,
+    again: impl FnOnce() -> Result<(FurnaceCheck, T)>,
+) -> Result<(FurnaceCheck, T, Option<usize>)> {
+    if first.energy_gains == 0 {
+        return Ok((first, run, None));
+    }
+    let (check, run) = again()?;
+    Ok((check, run, Some(first.energy_gains)))
 }
 
 /// The totals the suite is judged by.
@@ -452,8 +493,9 @@ impl Summary {
 pub fn markdown(reports: &[CellReport]) -> String {
     let mut out = format!(
         "# Stress sweep\n\nWhite furnace (environment 1), {IMAGE}x{IMAGE} pixels; a gain is a pixel channel \
-         (or the image mean) above 1 by more than {GAIN_SIGMAS} standard errors + {GAIN_SLACK}. \
-         sigma_t is relative to the object size.\n\n**{}**\n\n",
+         (or the image mean) above 1 by more than {GAIN_SIGMAS} standard errors + {GAIN_SLACK}, in a render \
+         with gains confirmed by another seed at {CONFIRM_SPP_FACTOR}x the samples (the first render's \
+         count in brackets). sigma_t is relative to the object size.\n\n**{}**\n\n",
         Summary::new(reports).line()
     );
     out += "| cell | shape | scale | sigma_t | albedo | g | eta | theta | method | spp | NaN/Inf | gains \
@@ -476,7 +518,14 @@ pub fn markdown(reports: &[CellReport]) -> String {
             r.method,
             r.spp,
             r.non_finite(),
-            r.check.energy_gains,
+            match r.first_gains {
+                Some(first) => format!(
+                    "{} ({first} at {} spp)",
+                    r.check.energy_gains,
+                    r.spp / CONFIRM_SPP_FACTOR
+                ),
+                None => r.check.energy_gains.to_string(),
+            },
             r.check.mean,
             r.check.mean_se,
             r.check.max_pixel,

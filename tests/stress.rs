@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use glam::Vec3;
 use sss::render::Method;
-use sss::stress::{furnace_check, run_cell, sweep, Summary, GAIN_SIGMAS};
+use sss::stress::{confirmed, furnace_check, run_cell, sweep, Summary, GAIN_SIGMAS};
 
 fn model_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
@@ -82,4 +82,23 @@ fn furnace_check_flags_gains_and_non_finite_pixels() {
     assert_eq!(check.non_finite, 3);
     assert_eq!(check.energy_gains, 0);
     assert_eq!(check.mean, f64::from(0.5f32));
+}
+
+/// A flagged run is judged by its confirming render: a chance gain that the
+/// second render does not show is dropped (with the first count kept), a real
+/// one persists, and a clean first render is never re-rendered.
+#[test]
+fn gains_count_only_when_a_second_render_confirms_them() {
+    let clean = || furnace_check(&film(0.9, 0.01).0, &film(0.9, 0.01).1, 1.0);
+    let (mut p, e) = film(0.9, 0.01);
+    p[7] = Vec3::splat(1.2);
+    let gain = furnace_check(&p, &e, 1.0);
+    assert_eq!(gain.energy_gains, 3);
+
+    let (check, run, first) = confirmed(gain, "first", || Ok((clean(), "again"))).unwrap();
+    assert_eq!((check.energy_gains, run, first), (0, "again", Some(3)));
+    let (check, run, first) = confirmed(gain, "first", || Ok((gain, "again"))).unwrap();
+    assert_eq!((check.energy_gains, run, first), (3, "again", Some(3)));
+    let (check, run, first) = confirmed(clean(), "first", || -> sss::Result<_> { panic!("re-rendered") }).unwrap();
+    assert_eq!((check.energy_gains, run, first), (0, "first", None));
 }
