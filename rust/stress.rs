@@ -353,7 +353,7 @@ pub struct CellReport {
     pub walk_failures: u64,
     /// Largest LDL^T pivot ratio of the descriptor fits (descriptor methods only).
     pub condition: Option<f64>,
-    /// Vertices whose fit was regulariser-dominated (descriptor methods only).
+    /// Vertices with fewer than 20 points in their kernel (descriptor methods only).
     pub sparse_fits: Option<usize>,
     /// Whether g or eta was clamped to the model's training range.
     pub clamped: bool,
@@ -402,10 +402,15 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
         let (renderer, (spp, check), stats) = render(spp, 7)?;
         (check, (renderer, spp, stats))
     };
-    let (check, (renderer, spp, stats), first_gains) = confirmed(first, run, || {
-        let (renderer, (spp, check), stats) = render(spp * CONFIRM_SPP_FACTOR, 8)?;
-        Ok((check, (renderer, spp, stats)))
-    })?;
+    // Non-finite model outputs fail the run as they are, like non-finite pixels.
+    let (check, (renderer, spp, stats), first_gains) = if run.2.sss.non_finite > 0 {
+        (first, run, None)
+    } else {
+        confirmed(first, run, || {
+            let (renderer, (spp, check), stats) = render(spp * CONFIRM_SPP_FACTOR, 8)?;
+            Ok((check, (renderer, spp, stats)))
+        })?
+    };
     let subsurface = renderer.subsurface();
     let precompute = subsurface.precompute_stats();
     let projects = matches!(method, Method::Learned | Method::VolpathPoly);
@@ -427,14 +432,15 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
     })
 }
 
-/// The check a run is judged by: `first` and its run when it shows no gain,
-/// else those of `again` (the confirming render), with the first's gain count.
+/// The check a run is judged by: `first` and its run when it shows no gain or
+/// has non-finite pixels (a failure whatever a second render shows), else those
+/// of `again` (the confirming render), with the first's gain count.
 pub fn confirmed<T>(
     first: FurnaceCheck,
     run: T,
     again: impl FnOnce() -> Result<(FurnaceCheck, T)>,
 ) -> Result<(FurnaceCheck, T, Option<usize>)> {
-    if first.energy_gains == 0 {
+    if first.energy_gains == 0 || first.non_finite > 0 {
         return Ok((first, run, None));
     }
     let (check, run) = again()?;

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
-use crate::descriptor::fit::{fit, FitOptions, PointCloud};
+use crate::descriptor::fit::{fit_or_plane, FitOptions, PointCloud};
 use crate::descriptor::{incident_frame, Cubic};
 use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
@@ -296,7 +296,7 @@ impl Prepared {
                 // Fit in world orientation, refract about the polynomial's own
                 // normal, then rotate the fit into the frame whose z is the
                 // refracted direction: the walk starts exactly on P = 0 going in.
-                let world = fit(cloud, x, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly;
+                let world = fit_or_plane(cloud, x, n, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly;
                 let Some(n_poly) = world.gradient(DVec3::ZERO).try_normalize() else {
                     return Ok(None);
                 };
@@ -561,7 +561,7 @@ impl Prepared {
 
     fn model_entry(&self, config: &TraceConfig, rng: &mut Pcg64Mcg) -> Result<Option<ModelEntry>> {
         let d = config.incidence.direction();
-        let Some((x, _)) = self.entry_point(&config.incidence, rng) else {
+        let Some((x, n)) = self.entry_point(&config.incidence, rng) else {
             return Ok(None);
         };
         let sigma_n = config.medium.sigma_n();
@@ -569,7 +569,9 @@ impl Prepared {
         // mesh's point; an analytic shape lends only its polynomial.
         let world = match (self.exact_at(x), &self.cloud) {
             (Some((_, exact)), _) => exact.scaled(sigma_n),
-            (None, Some((cloud, sigma_n))) => fit(cloud, x, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly,
+            (None, Some((cloud, sigma_n))) => {
+                fit_or_plane(cloud, x, n, *sigma_n, DMat3::IDENTITY, &FitOptions::PAPER)?.poly
+            }
             (None, None) => unreachable!("a point cloud is built for mesh shapes"),
         };
         let Some(n) = world.gradient(DVec3::ZERO).try_normalize() else {

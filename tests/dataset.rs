@@ -160,7 +160,7 @@ fn resume_with_other_parameters_is_refused() {
 }
 
 /// A finished shard whose arrays were damaged after it was renamed into place
-/// (cut short, or replaced by another shape) is not kept by a resume.
+/// (cut short, or replaced by another shape or dtype) is not kept by a resume.
 #[test]
 fn resume_refuses_damaged_shards() {
     let out = scratch("damaged");
@@ -194,12 +194,20 @@ fn resume_refuses_damaged_shards() {
         stderr.contains("features.npy") && stderr.contains("bytes, where its shape"),
         "{stderr}"
     );
-    let exits = out.join("shard-00000").join("exits.npy");
-    std::fs::copy(out.join("shard-00000").join("absorption.npy"), &exits).unwrap();
     std::fs::write(&features, &intact).unwrap();
+    let shard = out.join("shard-00000");
+    let exits = std::fs::read(shard.join("exits.npy")).unwrap();
+    std::fs::copy(shard.join("absorption.npy"), shard.join("exits.npy")).unwrap();
     let stderr = resume();
     assert!(
         stderr.contains("exits.npy") && stderr.contains("but its stats.json describes"),
+        "{stderr}"
+    );
+    std::fs::write(shard.join("exits.npy"), exits).unwrap();
+    std::fs::copy(shard.join("absorption.npy"), shard.join("split.npy")).unwrap();
+    let stderr = resume();
+    assert!(
+        stderr.contains("split.npy") && stderr.contains("dtype '<f4', expected '|u1'"),
         "{stderr}"
     );
     assert!(!out.join("shard-00001").exists(), "generated a shard");

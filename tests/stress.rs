@@ -86,7 +86,7 @@ fn furnace_check_flags_gains_and_non_finite_pixels() {
 
 /// A flagged run is judged by its confirming render: a chance gain that the
 /// second render does not show is dropped (with the first count kept), a real
-/// one persists, and a clean first render is never re-rendered.
+/// one persists, and a clean first render, or one with a NaN, is never re-rendered.
 #[test]
 fn gains_count_only_when_a_second_render_confirms_them() {
     let clean = || furnace_check(&film(0.9, 0.01).0, &film(0.9, 0.01).1, 1.0);
@@ -101,4 +101,10 @@ fn gains_count_only_when_a_second_render_confirms_them() {
     assert_eq!((check.energy_gains, run, first), (3, "again", Some(3)));
     let (check, run, first) = confirmed(clean(), "first", || -> sss::Result<_> { panic!("re-rendered") }).unwrap();
     assert_eq!((check.energy_gains, run, first), (0, "first", None));
+    // A gain beside a NaN pixel: the run fails as it is, not on a second render.
+    p[0].x = f32::NAN;
+    let broken = furnace_check(&p, &e, 1.0);
+    assert_eq!((broken.energy_gains, broken.non_finite), (3, 1));
+    let (check, run, first) = confirmed(broken, "first", || -> sss::Result<_> { panic!("re-rendered") }).unwrap();
+    assert_eq!((check.non_finite, run, first), (1, "first", None));
 }

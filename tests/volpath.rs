@@ -487,12 +487,17 @@ fn poly_and_mesh_agree_on_a_dense_sphere() {
 fn the_exact_walk_does_not_drift_with_density() {
     for (k, base) in [
         Case::sphere(1.0, 1e4, 0.9, 0.0, 1.0),
+        // Entries all over the lit half, each moved onto the sphere from its tessellation.
+        Case {
+            uniform: true,
+            ..Case::sphere(1.0, 1e4, 0.9, 0.0, 1.5)
+        },
         Case::slab(1.0, 1e4, 0.9, 0.5, 1.5),
     ]
     .into_iter()
     .enumerate()
     {
-        let reference = Case { paths: 20_000, ..base }.run(BoundaryKind::Poly, seed(71 + k as u64));
+        let reference = Case { paths: 20_000, ..base }.run(BoundaryKind::Poly, seed(71 + 2 * k as u64));
         let (p0, s0) = reference.fraction(reference.reflected);
         for sigma_t in [1e9, 1e12] {
             let dense = Case {
@@ -500,7 +505,7 @@ fn the_exact_walk_does_not_drift_with_density() {
                 paths: 20_000,
                 ..base
             }
-            .run(BoundaryKind::Poly, seed(73 + k as u64));
+            .run(BoundaryKind::Poly, seed(72 + 2 * k as u64));
             assert_eq!(dense.leaked, 0);
             let (p, s) = dense.fraction(dense.reflected);
             let se = (s0 * s0 + s * s).sqrt();

@@ -158,39 +158,39 @@ impl ShardStats {
             ));
         }
         let rows = [stats.samples];
-        for (name, shape) in [
-            ("features.npy", [stats.samples, FEATURES.len()].as_slice()),
-            ("exits.npy", &[stats.samples, 3]),
-            ("absorption.npy", &rows),
-            ("config_index.npy", &rows),
-            ("split.npy", &rows),
-            ("configs.npy", &[stats.configs, CONFIG_COLUMNS.len()]),
+        for (name, dtype, shape) in [
+            ("features.npy", "<f4", [stats.samples, FEATURES.len()].as_slice()),
+            ("exits.npy", "<f4", &[stats.samples, 3]),
+            ("absorption.npy", "<f4", &rows),
+            ("config_index.npy", "<i8", &rows),
+            ("split.npy", "|u1", &rows),
+            ("configs.npy", "<f8", &[stats.configs, CONFIG_COLUMNS.len()]),
         ] {
-            check_npy(&dir.join(name), shape)?;
+            check_npy(&dir.join(name), dtype, shape)?;
         }
         Ok(stats)
     }
 }
 
-/// Checks that a finished shard's array has the shape its stats.json records
-/// and all of its bytes: a file cut short after the shard was renamed into
-/// place (a full disk, an interrupted copy) would otherwise be kept by a resume.
-fn check_npy(path: &Path, shape: &[usize]) -> Result<()> {
+/// Checks that a finished shard's array has the dtype this writer gives it, the
+/// shape its stats.json records and all of its bytes: a file cut short after
+/// the shard was renamed into place (a full disk, an interrupted copy) or
+/// replaced would otherwise be kept by a resume.
+fn check_npy(path: &Path, dtype: &str, shape: &[usize]) -> Result<()> {
     let bad = |message: String| Error::parse(path, format!("{message}; delete the shard to regenerate it"));
     let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let header = Header::from_reader(&mut file).map_err(|e| bad(format!("unreadable .npy header ({e})")))?;
+    if header.type_descriptor.as_string().map(String::as_str) != Some(dtype) {
+        return Err(bad(format!("dtype {}, expected '{dtype}'", header.type_descriptor)));
+    }
     if header.shape != shape {
         return Err(bad(format!(
             "shape {:?}, but its stats.json describes {shape:?}",
             header.shape
         )));
     }
-    // The descriptor is a numpy type string such as '<f4': the item size is its number.
-    let item = header
-        .type_descriptor
-        .as_string()
-        .and_then(|d| d.get(2..)?.parse::<u64>().ok())
-        .ok_or_else(|| bad(format!("unexpected dtype {}", header.type_descriptor)))?;
+    // The dtype is a numpy type string such as '<f4': the item size is its number.
+    let item: u64 = dtype[2..].parse().expect("the dtypes above end in their size");
     let data_start = file.stream_position().map_err(|e| Error::io(path, e))?;
     let expected = data_start + item * shape.iter().product::<usize>() as u64;
     let actual = file.metadata().map_err(|e| Error::io(path, e))?.len();

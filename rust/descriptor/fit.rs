@@ -62,6 +62,8 @@ pub struct PointCloud {
     normals: Vec<DVec3>,
     tree: ImmutableKdTree<f64, 3>,
     global: Vec<(DVec3, DVec3)>,
+    /// Eq. 17 asked for more than [`MAX_POINTS`]: kernels are under-sampled.
+    capped: bool,
 }
 
 /// m = max(1024, 2 A / sigma_n^2) (Eq. 17), capped at [`MAX_POINTS`].
@@ -93,7 +95,10 @@ impl PointCloud {
         };
         let global = (0..N_GLOBAL).map(|_| draw(&mut rng)).collect();
         let (points, normals) = (0..m).map(|_| draw(&mut rng)).unzip();
-        Ok(PointCloud::from_points(points, normals, global))
+        Ok(PointCloud {
+            capped: m == MAX_POINTS,
+            ..PointCloud::from_points(points, normals, global)
+        })
     }
 
     /// A cloud from explicit oriented points; `normals` must be unit length.
@@ -106,6 +111,7 @@ impl PointCloud {
             normals,
             tree,
             global,
+            capped: false,
         }
     }
 
@@ -125,6 +131,11 @@ impl PointCloud {
 
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
+    }
+
+    /// Whether the cloud holds fewer points than Eq. 17 asks for.
+    pub fn is_capped(&self) -> bool {
+        self.capped
     }
 }
 
@@ -204,6 +215,31 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
         mean_abs_value: mean(value),
         mean_normal_angle: mean(angle),
         pivot_ratio,
+    })
+}
+
+/// [`fit`], except where a capped cloud leaves the kernel fewer points than
+/// coefficients: there the sampling, not the shape, is what is missing, and the
+/// plane of the surface's unit `normal` at x (scene directions) is the fit's
+/// limit on a smooth surface. The regularisers alone gave gradients 0.1 to 1.4
+/// long on a unit sphere at sigma_t 1e3. A sparse kernel of an uncapped cloud
+/// (a thin part) keeps its fit, as the training set's do: they are never capped.
+pub fn fit_or_plane(
+    cloud: &PointCloud,
+    x: DVec3,
+    normal: DVec3,
+    sigma_n: f64,
+    local_from_world: DMat3,
+    options: &FitOptions,
+) -> Result<Fit> {
+    let fit = fit(cloud, x, sigma_n, local_from_world, options)?;
+    Ok(if cloud.capped && fit.kernel_points < N_COEFFS {
+        Fit {
+            poly: Cubic::plane(local_from_world * normal),
+            ..fit
+        }
+    } else {
+        fit
     })
 }
 

@@ -10,7 +10,7 @@ use glam::{DMat3, DVec3};
 use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use super::fit::{fit, FitOptions, PointCloud, MAX_POINTS};
+use super::fit::{fit_or_plane, FitOptions, PointCloud, MAX_POINTS};
 use super::poly::{Cubic, N_COEFFS};
 use crate::error::Result;
 use crate::geometry::TriangleMesh;
@@ -31,13 +31,16 @@ pub struct PrecomputeStats {
     /// Points in the sampled cloud (m of Eq. 17).
     pub cloud_points: usize,
     pub seconds: f64,
-    /// Mean over vertices of the kernel-weighted mean |P| at the sampled points (sigma_n).
+    /// Mean over vertices of the kernel-weighted mean |P| at the sampled points
+    /// (sigma_n), of the fits solved (also where a plane replaced one).
     pub mean_abs_value: f64,
-    /// Mean over vertices of the kernel-weighted mean angle(grad P, n), degrees.
+    /// Mean over vertices of the kernel-weighted mean angle(grad P, n), degrees,
+    /// of the fits solved.
     pub mean_normal_angle: f64,
-    /// Vertices whose kernel held fewer than 20 points (regulariser-dominated fits).
+    /// Vertices whose kernel held fewer than 20 points: planes where the cloud
+    /// was capped ([`fit_or_plane`]), else fits the regularisers dominate.
     pub sparse_fits: usize,
-    /// Largest LDL^T pivot ratio seen.
+    /// Largest LDL^T pivot ratio of the fits solved.
     pub max_pivot_ratio: f64,
     /// The longest side of the mesh's bounding box, in units of sigma_n.
     pub extent_sigma_n: f64,
@@ -50,21 +53,24 @@ const MIN_EXTENT_SIGMA_N: f64 = 1.0;
 
 impl PrecomputeStats {
     /// What a user should hear about the kernel's size against the mesh: sparse
-    /// kernels (their descriptors are planes whatever the shape there, and why)
-    /// and a kernel wider than the whole mesh (each descriptor is a fit of all of it).
+    /// kernels (why, and what their descriptors are) and a kernel wider than the
+    /// whole mesh (each descriptor is a fit of all of it).
     pub fn warnings(&self) -> Vec<String> {
         let mut warnings = Vec::new();
         if self.sparse_fits > 0 {
-            let cause = if self.cloud_points >= MAX_POINTS {
-                format!(
-                    "the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"
+            let (cause, result) = if self.cloud_points >= MAX_POINTS {
+                (
+                    format!("the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"),
+                    "their descriptors are the planes of their vertex normals",
                 )
             } else {
-                "the mesh is thin or sparse there".to_string()
+                (
+                    "the mesh is thin there".to_string(),
+                    "the regularisers decide much of their fits",
+                )
             };
             warnings.push(format!(
-                "{} of {} vertices have fewer than {N_COEFFS} points in their kernel ({cause}): \
-                 their descriptors are the planes of their vertex normals",
+                "{} of {} vertices have fewer than {N_COEFFS} points in their kernel ({cause}): {result}",
                 self.sparse_fits, self.vertices
             ));
         }
@@ -91,8 +97,9 @@ impl VertexDescriptors {
         let fits: Vec<_> = mesh
             .positions
             .par_iter()
+            .zip(&mesh.normals)
             .progress_with(bar)
-            .map(|p| fit(&cloud, p.as_dvec3(), sigma_n, DMat3::IDENTITY, options))
+            .map(|(p, n)| fit_or_plane(&cloud, p.as_dvec3(), n.as_dvec3(), sigma_n, DMat3::IDENTITY, options))
             .collect::<Result<_>>()?;
         let n = fits.len() as f64;
         let stats = PrecomputeStats {
@@ -108,20 +115,7 @@ impl VertexDescriptors {
                 f64::from((hi - lo).max_element()) / sigma_n
             },
         };
-        // Fewer points than coefficients leave the cubic to the regularisers
-        // (gradients from 0.1 to 1.4 in length on a unit sphere at sigma_t 1e3);
-        // the plane of the vertex normal is the fit's limit on a smooth surface.
-        let coeffs = fits
-            .iter()
-            .zip(&mesh.normals)
-            .map(|(f, n)| {
-                if f.kernel_points < N_COEFFS {
-                    Cubic::plane(n.as_dvec3()).to_f32()
-                } else {
-                    f.poly.to_f32()
-                }
-            })
-            .collect();
+        let coeffs = fits.iter().map(|f| f.poly.to_f32()).collect();
         Ok(VertexDescriptors { sigma_n, coeffs, stats })
     }
 

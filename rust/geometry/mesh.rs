@@ -8,8 +8,8 @@ use crate::error::{Error, Result};
 
 /// An indexed triangle mesh with unit per-vertex normals.
 ///
-/// Built only through [`TriangleMesh::new`], which rejects non-finite coordinates
-/// and out-of-range indices, drops degenerate (zero-area) triangles, and computes
+/// Built only through [`TriangleMesh::new`], which rejects non-finite or huge
+/// ([`MAX_COORDINATE`]) coordinates and out-of-range indices, drops degenerate (zero-area) triangles, and computes
 /// area-weighted vertex normals when the source has none.
 #[derive(Clone, Debug)]
 pub struct TriangleMesh {
@@ -40,9 +40,11 @@ impl Topology {
     }
 }
 
-/// Largest coordinate magnitude accepted: edge cross products (areas, normals,
-/// ray-triangle determinants) multiply two coordinates, and f32 overflows at 3.4e38.
-pub const MAX_COORDINATE: f32 = 1e18;
+/// Largest coordinate magnitude accepted. A unit normal in f32 squares an edge
+/// cross product, a product of four coordinates, and f32 overflows at 3.4e38:
+/// past ~1e9 the normals come out zero. 1e8 leaves room for the sums of
+/// area-weighted vertex normals.
+pub const MAX_COORDINATE: f32 = 1e8;
 
 /// Relative area below which a triangle counts as degenerate: |e1 x e2| <= eps * |e1| |e2|.
 const DEGENERATE_SINE: f32 = 1e-7;
@@ -296,14 +298,26 @@ mod tests {
     #[test]
     fn coordinates_near_the_f32_limit_are_refused_not_dropped() {
         let (p, i) = tetrahedron();
-        let large: Vec<Vec3> = p.iter().map(|&v| v * 1e17).collect();
+        let large: Vec<Vec3> = p.iter().map(|&v| v * MAX_COORDINATE).collect();
         let mesh = TriangleMesh::new("large", large, i.clone(), None).unwrap();
         assert_eq!(mesh.dropped_degenerate, 0);
         assert!(mesh.area().is_finite() && mesh.area() > 0.0);
-        // At 1e38 every cross product overflows: formerly "no non-degenerate triangles".
-        let huge: Vec<Vec3> = p.iter().map(|&v| v * 1e38).collect();
-        let err = TriangleMesh::new("huge.obj", huge, i, None).unwrap_err().to_string();
-        assert!(err.contains("huge.obj") && err.contains("overflow"), "{err}");
+        for (f, n) in (0..4)
+            .map(|f| mesh.face_normal(f))
+            .chain(mesh.normals.iter().copied())
+            .enumerate()
+        {
+            assert!((n.length() - 1.0).abs() < 1e-5, "normal {f}: {n}");
+        }
+        // At 1e10 the f32 normals were zero; at 1e38 every cross product
+        // overflowed ("no non-degenerate triangles").
+        for scale in [1e10, 1e38] {
+            let huge: Vec<Vec3> = p.iter().map(|&v| v * scale).collect();
+            let err = TriangleMesh::new("huge.obj", huge, i.clone(), None)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("huge.obj") && err.contains("overflow"), "{err}");
+        }
     }
 
     #[test]

@@ -186,7 +186,8 @@ impl Subsurface {
         let mut objects = Vec::with_capacity(scene.objects.len());
         let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
-        // The precompute's warnings, said once per material (its first object and channel).
+        // The precompute's warnings, said once per material: those of its first
+        // object and channel that has any.
         let mut fit_warned = vec![false; scene.materials.len()];
         for object in &scene.objects {
             let material = &scene.materials[object.material];
