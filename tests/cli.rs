@@ -66,7 +66,7 @@ fn counts_that_would_exhaust_the_machine_are_refused() {
 }
 
 #[test]
-fn a_folder_is_not_a_mesh() {
+fn a_folder_or_a_missing_file_is_not_a_mesh() {
     let dir = std::env::temp_dir().join(format!("sss-cli-folder-{}.obj", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.to_str().unwrap();
@@ -75,6 +75,11 @@ fn a_folder_is_not_a_mesh() {
         "a folder, not a mesh file",
     );
     std::fs::remove_dir_all(&dir).unwrap();
+    // trace --mesh has no procedural fallback; tobj said only "open file failed".
+    refuses(
+        &["trace", "--mesh", path, "--sigma-t", "1", "--albedo", "0.5"],
+        "No such file or directory",
+    );
 }
 
 #[test]

@@ -14,7 +14,8 @@ use crate::error::{Error, Result};
 /// Loads a mesh file by extension, merging all its objects (for glTF: every mesh
 /// instance of the default scene, in world space) into one mesh.
 pub fn load_mesh(path: &Path) -> Result<TriangleMesh> {
-    if path.is_dir() {
+    // tobj says only "open file failed" for a missing file.
+    if std::fs::metadata(path).map_err(|e| Error::io(path, e))?.is_dir() {
         return Err(Error::parse(path, "a folder, not a mesh file"));
     }
     let extension = path
