@@ -24,7 +24,7 @@ use crate::error::Result;
 use crate::geometry::procedural::Shape;
 use crate::inference::BackendChoice;
 use crate::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
-use crate::render::{Method, RenderOptions, Renderer};
+use crate::render::{Method, RenderOptions, RenderStats, Renderer};
 
 /// Image side in pixels: one pixel's worth of rendering, with enough pixels
 /// that the pooled mean is tight.
@@ -374,12 +374,13 @@ impl CellReport {
 
 /// Renders `cell` with `method` at `spp` samples per pixel (the model from
 /// `model`, native backend) and checks the image.
+///
 /// A run whose image shows gains is confirmed by a second render
 /// ([`CONFIRM_SPP_FACTOR`]), whose check and statistics the report keeps.
 pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<CellReport> {
     let start = Instant::now();
     let scene = cell.scene()?;
-    let render = |spp: u32, seed: u64| -> Result<(Renderer, _, _)> {
+    let render = |spp: u32, seed: u64| -> Result<CellRender> {
         let options = RenderOptions {
             width: IMAGE,
             height: IMAGE,
@@ -396,19 +397,27 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;
         let check = furnace_check(&film.pixels(), &film.standard_errors(), f64::from(ENVIRONMENT));
-        Ok((renderer, (film.spp, check), stats))
+        Ok(CellRender {
+            renderer,
+            spp: film.spp,
+            check,
+            stats,
+        })
     };
-    let (first, run) = {
-        let (renderer, (spp, check), stats) = render(spp, 7)?;
-        (check, (renderer, spp, stats))
-    };
+    let first = render(spp, 7)?;
     // Non-finite model outputs fail the run as they are, like non-finite pixels.
-    let (check, (renderer, spp, stats), first_gains) = if run.2.sss.non_finite > 0 {
-        (first, run, None)
+    let (
+        check,
+        CellRender {
+            renderer, spp, stats, ..
+        },
+        first_gains,
+    ) = if first.stats.sss.non_finite > 0 {
+        (first.check, first, None)
     } else {
-        confirmed(first, run, || {
-            let (renderer, (spp, check), stats) = render(spp * CONFIRM_SPP_FACTOR, 8)?;
-            Ok((check, (renderer, spp, stats)))
+        confirmed(first.check, first, || {
+            let again = render(spp * CONFIRM_SPP_FACTOR, 8)?;
+            Ok((again.check, again))
         })?
     };
     let subsurface = renderer.subsurface();
@@ -430,6 +439,14 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
         clamped: !subsurface.clamped.is_empty(),
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// One render of a cell and what it found.
+struct CellRender<'a> {
+    renderer: Renderer<'a>,
+    spp: u32,
+    check: FurnaceCheck,
+    stats: RenderStats,
 }
 
 /// The check a run is judged by: `first` and its run when it shows no gain or

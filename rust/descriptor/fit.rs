@@ -233,7 +233,7 @@ pub fn fit_or_plane(
     options: &FitOptions,
 ) -> Result<Fit> {
     let fit = fit(cloud, x, sigma_n, local_from_world, options)?;
-    Ok(if cloud.capped && fit.kernel_points < N_COEFFS {
+    Ok(if cloud.is_capped() && fit.kernel_points < N_COEFFS {
         Fit {
             poly: Cubic::plane(local_from_world * normal),
             ..fit

@@ -30,6 +30,8 @@ pub struct PrecomputeStats {
     pub vertices: usize,
     /// Points in the sampled cloud (m of Eq. 17).
     pub cloud_points: usize,
+    /// Whether m was capped at [`MAX_POINTS`] ([`PointCloud::is_capped`]).
+    pub capped_cloud: bool,
     pub seconds: f64,
     /// Mean over vertices of the kernel-weighted mean |P| at the sampled points
     /// (sigma_n), of the fits solved (also where a plane replaced one).
@@ -58,7 +60,7 @@ impl PrecomputeStats {
     pub fn warnings(&self) -> Vec<String> {
         let mut warnings = Vec::new();
         if self.sparse_fits > 0 {
-            let (cause, result) = if self.cloud_points >= MAX_POINTS {
+            let (cause, result) = if self.capped_cloud {
                 (
                     format!("the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"),
                     "their descriptors are the planes of their vertex normals",
@@ -105,6 +107,7 @@ impl VertexDescriptors {
         let stats = PrecomputeStats {
             vertices: fits.len(),
             cloud_points: cloud.len(),
+            capped_cloud: cloud.is_capped(),
             seconds: start.elapsed().as_secs_f64(),
             mean_abs_value: fits.iter().map(|f| f.mean_abs_value).sum::<f64>() / n,
             mean_normal_angle: fits.iter().map(|f| f.mean_normal_angle).sum::<f64>() / n,
