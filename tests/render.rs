@@ -28,6 +28,7 @@ fn options(method: Method, spp: u32, size: u32) -> RenderOptions {
         backend: BackendChoice::Native,
         threads: 1,
         progress: false,
+        quiet: false,
     }
 }
 

@@ -116,6 +116,7 @@ fn run(cli: Cli) -> Result<()> {
         backend: cli.backend,
         threads,
         progress: true,
+        quiet: false,
     };
     let mut renderer = Renderer::new(&scene, options)?;
     let (film, stats) = renderer.render()?;

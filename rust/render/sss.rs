@@ -127,6 +127,8 @@ pub struct Subsurface {
     /// Materials whose g or eta the model sees clamped to its training range
     /// (`learned` only), each named once.
     pub clamped: Vec<String>,
+    /// No warnings on stderr ([`Subsurface::new`]).
+    quiet: bool,
     /// Per feature, the range the model was trained on (`learned` only; see
     /// [`Subsurface::set_training_range`]).
     training_range: Option<Vec<(f32, f32)>>,
@@ -182,7 +184,9 @@ impl Subsurface {
     /// Prepares every subsurface object of `scene` for `method`: media per
     /// channel and, for the methods that need them, the descriptor precompute.
     /// Objects of other materials get nothing.
-    pub fn new(scene: &Scene, method: Method, seed: u64) -> Result<Self> {
+    /// `quiet` keeps its warnings off stderr, for callers that count what they
+    /// say instead (`clamped`, `precompute_stats`, `SssStats::clamped_features`).
+    pub fn new(scene: &Scene, method: Method, seed: u64, quiet: bool) -> Result<Self> {
         let mut objects = Vec::with_capacity(scene.objects.len());
         let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
@@ -206,11 +210,13 @@ impl Subsurface {
             {
                 warned[object.material] = true;
                 clamped.push(material.name.clone());
-                eprintln!(
-                    "warning: material '{}': g = {}, eta = {} outside the model's training range \
-                     (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
-                    material.name, medium.g, medium.eta
-                );
+                if !quiet {
+                    eprintln!(
+                        "warning: material '{}': g = {}, eta = {} outside the model's training range \
+                         (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
+                        material.name, medium.g, medium.eta
+                    );
+                }
             }
             let mut channels = Vec::with_capacity(count);
             for c in 0..count {
@@ -224,7 +230,7 @@ impl Subsurface {
                     let descriptors =
                         VertexDescriptors::precompute(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
                     let warnings = descriptors.stats.warnings();
-                    if !warnings.is_empty() && !fit_warned[object.material] {
+                    if !quiet && !warnings.is_empty() && !fit_warned[object.material] {
                         fit_warned[object.material] = true;
                         for warning in warnings {
                             eprintln!(
@@ -263,6 +269,7 @@ impl Subsurface {
             method,
             objects,
             clamped,
+            quiet,
             training_range: None,
         })
     }
@@ -361,7 +368,7 @@ impl Subsurface {
         for (q, _) in queries.iter().zip(&answers.clamped).filter(|(_, &clamped)| clamped) {
             stats.clamped_features += 1;
             let object = self.channel(q).0;
-            if !object.warned.swap(true, Ordering::Relaxed) {
+            if !self.quiet && !object.warned.swap(true, Ordering::Relaxed) {
                 eprintln!(
                     "warning: material '{}': descriptor coefficients beyond the model's training \
                      range (mean +/- {TRAINING_SIGMAS} std); clamped",
