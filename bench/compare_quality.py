@@ -7,7 +7,8 @@ not only as two averages that each config's noise moves:
     python bench/compare_quality.py bench/results/model_quality_v9_mirror.json bench/results/model_quality.json
 
 Prints, for the configs both results hold: each model's ratio (mean distance
-over mean noise floor, the README's measure), the median per-config ratio,
+D^2 over mean noise floor, the README's measure) and the same ratio of the
+metric D = sqrt(D^2), the median per-config ratio of D^2,
 how many configs are within 3x of their floor, on how many the second model
 is closer than the first with the two-sided sign test's p (ties left out),
 and the geometric mean of the per-config change in distance (second over
@@ -51,6 +52,7 @@ def compare(first: dict[int, tuple[float, float]], second: dict[int, tuple[float
     return {
         "configs": len(common),
         "ratio": [float(d1.mean() / floor.mean()), float(d2.mean() / floor.mean())],
+        "distance_ratio": [float(np.sqrt(d).mean() / np.sqrt(floor).mean()) for d in (d1, d2)],
         "median_ratio": [float(np.median(d1 / floor)), float(np.median(d2 / floor))],
         "within_3x": [int((d1 <= 3 * floor).sum()), int((d2 <= 3 * floor).sum())],
         "second_closer": wins,
@@ -70,7 +72,8 @@ def main() -> None:
         sys.exit(f"{args.first}, {args.second}: {error}")
     (r1, r2), (m1, m2), (w1, w2) = result["ratio"], result["median_ratio"], result["within_3x"]
     print(f"| | {args.first.name} | {args.second.name} |\n|---|---|---|")
-    print(f"| ratio ({result['configs']} configs) | {r1:.2f} | {r2:.2f} |")
+    print(f"| ratio of D^2 ({result['configs']} configs) | {r1:.2f} | {r2:.2f} |")
+    print("| ratio of D = sqrt(D^2) | {:.2f} | {:.2f} |".format(*result["distance_ratio"]))
     print(f"| median per-config ratio | {m1:.2f} | {m2:.2f} |")
     print(f"| within 3x | {w1} | {w2} |")
     print(

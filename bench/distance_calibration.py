@@ -2,11 +2,12 @@
 
 For the configs of an evaluation set, the second 4096 tracer exits are
 perturbed in known ways and compared with the first 4096, exactly as
-`model_quality.py` compares model samples; each ratio is the mean distance
-over the mean noise floor. A 5% error in spread alone, for example, puts a
-perfect shape at about 2.5x the floor.
+`model_quality.py` compares model samples, by D^2, D = sqrt(D^2) and sliced
+W1; each ratio is the mean distance over the mean noise floor. A 5% error in
+spread alone, for example, puts a perfect shape at about 2.5x the floor in
+D^2, 1.6x in D.
 
-    python bench/distance_calibration.py --data data/eval-v1 --configs 80 [--out bench/results/distance_calibration.json]
+    python bench/distance_calibration.py --data data/eval-v2 --configs 80 [--out bench/results/distance_calibration.json]
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 from common import write_json
-from model_quality import energy_distance, floored_configs, mean_distance, ratio_rows
+from model_quality import energy_distance, floored_configs, mean_distance, ratio_rows, slice_directions, sliced_wasserstein
 
 
 def perturbations(b: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -42,14 +43,22 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
 
+    directions = slice_directions()
     distances: dict[str, list[float]] = {}
+    sliced: dict[str, list[float]] = {}
     for _, _, a, b in floored_configs(args.data, stop=args.configs):
         aa = mean_distance(a, a)
         for name, x in perturbations(b, rng).items():
             distances.setdefault(name, []).append(energy_distance(a, x, aa))
+            sliced.setdefault(name, []).append(sliced_wasserstein(a, x, directions))
         print(f"\r{len(distances['unperturbed (noise floor)'])} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
-    rows = ratio_rows(distances, "unperturbed (noise floor)", "perturbation")
+    floor = "unperturbed (noise floor)"
+    rows = ratio_rows(distances, floor, "perturbation")
+    print("\n| perturbation | ratio of sliced W1 |\n|---|---|")
+    for r in rows:
+        r["sliced_w1_ratio"] = float(np.mean(sliced[r["perturbation"]]) / np.mean(sliced[floor]))
+        print(f"| {r['perturbation']} | {r['sliced_w1_ratio']:.2f} |")
     if args.out:
         write_json(args.out, {"configs": rows[0]["configs"], "rows": rows})
 

@@ -8,9 +8,15 @@ renderer does, from the config's mirror image y -> -y, mirrored back;
 `--no-mirror` draws all from the config) and compares them
 with the first 4096 tracer exits by the energy distance
     D^2(X, Y) = 2 E|X - Y| - E|X - X'| - E|Y - Y'|
-(Szekely and Rizzo 2013; zero iff the distributions agree). The noise floor is
-the same distance between the first and second 4096 tracer exits. Absorption:
-mean absolute error against the config's 1024-path estimate.
+(Szekely and Rizzo 2013; zero iff the distributions agree), and by the sliced
+Wasserstein distance SW1 (the mean over 256 fixed directions of the 1D
+Wasserstein-1 distance of the projections). The noise floor is the same
+distance between the first and second 4096 tracer exits. D^2 is the square of
+a metric D; D and SW1 are metrics in sigma_n, whose floors shrink as
+1/sqrt(n) with the sample count n where D^2's shrinks as 1/n, so a ratio of
+D^2 is about the square of a ratio of D. Each bucket's ratio is its mean
+distance over its mean floor, for D^2, D and SW1. Absorption: mean absolute
+error against the config's 1024-path estimate.
 
     python bench/model_quality.py --model models --data data/eval-v1 [--out bench/results/model_quality.json]
     python bench/model_quality.py --checkpoint data/runs/v2/checkpoint.npz --data data/eval-v1 --configs 80
@@ -65,17 +71,44 @@ def energy_distance(x: np.ndarray, y: np.ndarray, xx: float | None = None) -> fl
     return 2 * mean_distance(x, y) - xx - mean_distance(y, y)
 
 
+#: Directions that :func:`sliced_wasserstein` projects onto.
+SLICES = 256
+
+
+def slice_directions(count: int = SLICES) -> np.ndarray:
+    """``count`` directions uniform on the unit sphere, [count, 3], the same on every call,
+    so that every model and every floor is sliced alike."""
+    d = np.random.default_rng(0).standard_normal((count, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def sliced_wasserstein(x: np.ndarray, y: np.ndarray, directions: np.ndarray) -> float:
+    """Sliced Wasserstein-1 distance of two equally many samples [n, 3]: the mean over
+    ``directions`` [k, 3] of the 1D W1 of the projections, which for equal counts is the mean
+    gap between their sorted values (Rabin, Peyre, Delon, Bernot 2011; Bonneel et al. 2015)."""
+    if len(x) != len(y):
+        raise ValueError(f"sliced W1 here needs equally many samples, not {len(x)} and {len(y)}")
+    return float(np.abs(np.sort(x @ directions.T, axis=0) - np.sort(y @ directions.T, axis=0)).mean())
+
+
+def root_mean(squared: list[float]) -> float:
+    """Mean of the metric D = sqrt(D^2) over configs (D^2 of a V-statistic is >= 0 up to rounding)."""
+    return float(np.mean(np.sqrt(np.maximum(squared, 0.0))))
+
+
 def ratio_rows(distances: dict[str, list[float]], floor: str, key: str) -> list[dict]:
-    """Per named set of exits, its configs' mean distance and that over the mean of ``floor``'s
-    (the noise floor), as rows ``{key: name, ...}``, printed as a Markdown table."""
-    floor_mean = float(np.mean(distances[floor]))
+    """Per named set of exits, its configs' mean distance D^2 and that over the mean of ``floor``'s
+    (the noise floor), and the same ratio of D = sqrt(D^2), as rows ``{key: name, ...}``, printed
+    as a Markdown table."""
+    floor_mean, floor_root = float(np.mean(distances[floor])), root_mean(distances[floor])
     rows = [
-        {key: k, "configs": len(v), "energy_distance": float(np.mean(v)), "ratio": float(np.mean(v)) / floor_mean}
+        {key: k, "configs": len(v), "energy_distance": float(np.mean(v)), "ratio": float(np.mean(v)) / floor_mean,
+         "distance_ratio": root_mean(v) / floor_root}
         for k, v in distances.items()
     ]
-    print(f"| {key} | energy distance | ratio to the floor |\n|---|---|---|")
+    print(f"| {key} | D^2 | ratio of D^2 | ratio of D |\n|---|---|---|---|")
     for r in rows:
-        print(f"| {r[key]} | {r['energy_distance']:.4f} | {r['ratio']:.2f} |")
+        print(f"| {r[key]} | {r['energy_distance']:.4f} | {r['ratio']:.2f} | {r['distance_ratio']:.2f} |")
     return rows
 
 
@@ -342,6 +375,20 @@ def plot_worst(path: Path, worst: list[dict]) -> None:
     save_figure(fig, path)
 
 
+def bucket_summary(name: str, selected: list[dict]) -> dict | None:
+    """A bucket's mean distances and floors and their ratios (mean distance over mean floor) for
+    D^2 (``energy_distance``, ``ratio``), D (``distance_ratio``) and SW1; None if it is empty."""
+    if not selected:
+        return None
+    column = lambda key: [r[key] for r in selected]  # noqa: E731
+    model, floor = float(np.mean(column("model_distance"))), float(np.mean(column("noise_floor")))
+    sliced, sliced_floor = float(np.mean(column("model_sliced_w1"))), float(np.mean(column("floor_sliced_w1")))
+    return {"bucket": name, "configs": len(selected), "energy_distance": model, "noise_floor": floor,
+            "ratio": model / floor, "distance_ratio": root_mean(column("model_distance")) / root_mean(column("noise_floor")),
+            "sliced_w1": sliced, "sliced_w1_floor": sliced_floor, "sliced_w1_ratio": sliced / sliced_floor,
+            "absorption_mae": float(np.mean(column("absorption_error")))}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", type=Path, default=Path("models"))
@@ -381,6 +428,7 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     trained_on = data_lib.training_instances(args.training_data) if args.training_data else None
 
+    directions = slice_directions()
     rows, shown, worst = [], [], []
     for config, features, a, b in floored_configs(args.data, model_frame, args.configs, args.start, args.every):
         z = rng.standard_normal((SAMPLES, latent_z)).astype(np.float32)
@@ -394,6 +442,8 @@ def main() -> None:
                 "g": config["g"],
                 "model_distance": energy_distance(a, model, aa),
                 "noise_floor": energy_distance(a, b, aa),
+                "model_sliced_w1": sliced_wasserstein(a, model, directions),
+                "floor_sliced_w1": sliced_wasserstein(a, b, directions),
                 "absorption_error": abs(absorption - config["absorption"]),
                 "tracer_r90": radius_90(a),
                 "model_r90": radius_90(model),
@@ -410,35 +460,27 @@ def main() -> None:
         print(f"\r{len(rows)} configs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
 
-    def summary(name, selected):
-        if not selected:
-            return None
-        model = float(np.mean([r["model_distance"] for r in selected]))
-        floor = float(np.mean([r["noise_floor"] for r in selected]))
-        mae = float(np.mean([r["absorption_error"] for r in selected]))
-        return {"bucket": name, "configs": len(selected), "energy_distance": model, "noise_floor": floor,
-                "ratio": model / floor, "absorption_mae": mae}
-
-    buckets = [summary("all", rows), summary("meshes", [r for r in rows if r["mesh"]]),
-               summary("procedural", [r for r in rows if not r["mesh"]])]
+    buckets = [bucket_summary("all", rows), bucket_summary("meshes", [r for r in rows if r["mesh"]]),
+               bucket_summary("procedural", [r for r in rows if not r["mesh"]])]
     if trained_on is not None:
         for seen, kind in ((True, "trained on"), (False, "not trained on")):
-            buckets.append(summary(f"shapes {kind}", [r for r in rows if r["trained_on_shape"] == seen]))
+            buckets.append(bucket_summary(f"shapes {kind}", [r for r in rows if r["trained_on_shape"] == seen]))
             for mesh, shapes in ((True, "meshes"), (False, "procedural")):
-                buckets.append(summary(f"{shapes} {kind}",
-                                       [r for r in rows if r["trained_on_shape"] == seen and r["mesh"] == mesh]))
+                buckets.append(bucket_summary(f"{shapes} {kind}",
+                                              [r for r in rows if r["trained_on_shape"] == seen and r["mesh"] == mesh]))
     for albedo in ("low", "high"):
         for g in ("low", "high"):
             name = f"{albedo} albedo, {g} g"
-            buckets.append(summary(name, [r for r in rows if bucket_of(r["albedo_eff"], r["g"]) == name]))
+            buckets.append(bucket_summary(name, [r for r in rows if bucket_of(r["albedo_eff"], r["g"]) == name]))
     for name in SPREAD_BUCKETS:
-        buckets.append(summary(name, [r for r in rows if spread_bucket_of(r["tracer_r90"]) == name]))
+        buckets.append(bucket_summary(name, [r for r in rows if spread_bucket_of(r["tracer_r90"]) == name]))
     buckets = [b for b in buckets if b]
-    print("| bucket | configs | energy distance | noise floor | ratio | absorption MAE |")
-    print("|---|---|---|---|---|---|")
+    print("| bucket | configs | D^2 | floor | ratio of D^2 | ratio of D | SW1 | floor | ratio of SW1 | absorption MAE |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for b in buckets:
         print(f"| {b['bucket']} | {b['configs']} | {b['energy_distance']:.4f} | {b['noise_floor']:.4f} | "
-              f"{b['ratio']:.2f} | {b['absorption_mae']:.4f} |")
+              f"{b['ratio']:.2f} | {b['distance_ratio']:.2f} | {b['sliced_w1']:.4f} | {b['sliced_w1_floor']:.4f} | "
+              f"{b['sliced_w1_ratio']:.2f} | {b['absorption_mae']:.4f} |")
     if args.plot:
         plot_exits(args.plot, sorted(shown, key=lambda item: item["bucket"]))
     if args.plot_worst:

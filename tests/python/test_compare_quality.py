@@ -25,6 +25,8 @@ def test_paired_statistics():
     r = compare_quality.compare(first, second)
     assert r["configs"] == 4
     assert r["ratio"] == pytest.approx([18 / 8, 21 / 8])
+    root = lambda xs: sum(math.sqrt(x) for x in xs)  # noqa: E731
+    assert r["distance_ratio"] == pytest.approx([root([2, 8, 4, 4]) / root(floors), root([1, 4, 4, 12]) / root(floors)])
     assert r["median_ratio"] == pytest.approx([3.0, 2.5])
     assert r["within_3x"] == [2, 3]
     # Closer on configs 0 and 1, a tie on 2 (left out), farther on 3.

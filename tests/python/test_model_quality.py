@@ -53,3 +53,52 @@ def test_unreadable_inputs_exit_naming_the_file(tmp_path):
         next(model_quality.load_eval_set(tmp_path))
     with pytest.raises(SystemExit, match=r"model\.json: .*No such file"):
         model_quality.onnx_sampler(tmp_path, steps=0)
+
+
+def test_sliced_wasserstein_of_a_shift_and_of_a_permutation():
+    directions = model_quality.slice_directions()
+    assert directions.shape == (model_quality.SLICES, 3)
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0)
+    np.testing.assert_array_equal(directions, model_quality.slice_directions())  # every call slices alike
+    x = np.random.default_rng(1).standard_normal((4096, 3))
+    assert model_quality.sliced_wasserstein(x, x[::-1].copy(), directions) == pytest.approx(0.0, abs=1e-12)
+    # A shift t e keeps each projection's order: exactly |t| mean_k |theta_k . e|, which is
+    # |t| E|cos| = |t| / 2 for directions uniform on the sphere (256 of them: within 5%).
+    e, t = np.array([0.0, 0.6, 0.8]), 0.3
+    shifted = model_quality.sliced_wasserstein(x, x + t * e, directions)
+    assert shifted == pytest.approx(t * np.abs(directions @ e).mean(), rel=1e-9)
+    assert shifted == pytest.approx(t / 2, rel=0.05)
+    y = np.random.default_rng(2).standard_normal((4096, 3)) * 1.1
+    assert model_quality.sliced_wasserstein(x, y, directions) == pytest.approx(
+        model_quality.sliced_wasserstein(y, x, directions))
+    with pytest.raises(ValueError, match="4096 and 10"):
+        model_quality.sliced_wasserstein(x, y[:10], directions)
+
+
+def test_bucket_ratios_of_the_squared_distance_its_root_and_sliced_w1():
+    rows = [
+        {"model_distance": 9.0, "noise_floor": 1.0, "model_sliced_w1": 0.5, "floor_sliced_w1": 0.25, "absorption_error": 0.1},
+        {"model_distance": 16.0, "noise_floor": 4.0, "model_sliced_w1": 1.0, "floor_sliced_w1": 0.25, "absorption_error": 0.3},
+    ]
+    b = model_quality.bucket_summary("all", rows)
+    assert b["configs"] == 2
+    assert b["ratio"] == pytest.approx(25 / 5)  # mean D^2 over mean floor
+    assert b["distance_ratio"] == pytest.approx((3 + 4) / (1 + 2))  # the same of D = sqrt(D^2)
+    assert b["sliced_w1_ratio"] == pytest.approx(0.75 / 0.25)
+    assert b["absorption_mae"] == pytest.approx(0.2)
+    assert model_quality.bucket_summary("none", []) is None
+
+
+def test_energy_distance_of_two_samples_of_one_distribution_shrinks_as_one_over_n():
+    # D^2 of a V-statistic between independent samples of one distribution has the mean
+    # 2 E|X - X'| / n (here for n and 4n), so D and SW1 shrink about as 1 / sqrt(n): their
+    # ratios to a floor are about the square root of D^2's.
+    rng = np.random.default_rng(3)
+    directions = model_quality.slice_directions()
+    d2, sw = [], []
+    for n in (256, 1024):
+        trials = [(rng.standard_normal((n, 3)), rng.standard_normal((n, 3))) for _ in range(40)]
+        d2.append(np.mean([model_quality.energy_distance(a, b) for a, b in trials]))
+        sw.append(np.mean([model_quality.sliced_wasserstein(a, b, directions) for a, b in trials]))
+    assert d2[0] / d2[1] == pytest.approx(4.0, rel=0.2)
+    assert sw[0] / sw[1] == pytest.approx(2.0, rel=0.15)
