@@ -8,8 +8,8 @@ not only as two averages that each config's noise moves:
 
 Prints, for the configs both results hold: each model's ratio (mean distance
 D^2 over mean noise floor, the README's measure) and the same ratio of the
-metric D = sqrt(D^2), the median per-config ratio of D^2,
-how many configs are within 3x of their floor, on how many the second model
+metric D = sqrt(D^2), the median per-config ratio (of D^2, and of D),
+how many configs are within 3x of their floor (in D^2 and in D), on how many the second model
 is closer than the first with the two-sided sign test's p (ties left out),
 and the geometric mean of the per-config change in distance (second over
 first; below 1 means closer).
@@ -40,6 +40,11 @@ def sign_test(wins: int, n: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
+def root(squared: np.ndarray) -> np.ndarray:
+    """The metric D of each D^2 (a V-statistic, >= 0 up to rounding)."""
+    return np.sqrt(np.maximum(squared, 0.0))
+
+
 def compare(first: dict[int, tuple[float, float]], second: dict[int, tuple[float, float]]) -> dict:
     common = sorted(first.keys() & second.keys())
     if not common:
@@ -52,9 +57,10 @@ def compare(first: dict[int, tuple[float, float]], second: dict[int, tuple[float
     return {
         "configs": len(common),
         "ratio": [float(d1.mean() / floor.mean()), float(d2.mean() / floor.mean())],
-        "distance_ratio": [float(np.sqrt(d).mean() / np.sqrt(floor).mean()) for d in (d1, d2)],
+        "distance_ratio": [float(root(d).mean() / root(floor).mean()) for d in (d1, d2)],
         "median_ratio": [float(np.median(d1 / floor)), float(np.median(d2 / floor))],
         "within_3x": [int((d1 <= 3 * floor).sum()), int((d2 <= 3 * floor).sum())],
+        "within_3x_distance": [int((d1 <= 9 * floor).sum()), int((d2 <= 9 * floor).sum())],  # D <= 3 floor's D
         "second_closer": wins,
         "sign_test_p": sign_test(wins, wins + losses),
         "geomean_change": float(np.exp(np.mean(np.log(d2 / d1)))),
@@ -74,8 +80,10 @@ def main() -> None:
     print(f"| | {args.first.name} | {args.second.name} |\n|---|---|---|")
     print(f"| ratio of D^2 ({result['configs']} configs) | {r1:.2f} | {r2:.2f} |")
     print("| ratio of D = sqrt(D^2) | {:.2f} | {:.2f} |".format(*result["distance_ratio"]))
-    print(f"| median per-config ratio | {m1:.2f} | {m2:.2f} |")
-    print(f"| within 3x | {w1} | {w2} |")
+    print(f"| median per-config ratio of D^2 | {m1:.2f} | {m2:.2f} |")
+    print(f"| within 3x in D^2 | {w1} | {w2} |")
+    print(f"| median per-config ratio of D | {math.sqrt(m1):.2f} | {math.sqrt(m2):.2f} |")
+    print("| within 3x in D | {} | {} |".format(*result["within_3x_distance"]))
     print(
         f"\nsecond closer on {result['second_closer']} of {result['configs']} "
         f"(sign test p = {result['sign_test_p']:.2g}); "

@@ -29,6 +29,7 @@ def test_paired_statistics():
     assert r["distance_ratio"] == pytest.approx([root([2, 8, 4, 4]) / root(floors), root([1, 4, 4, 12]) / root(floors)])
     assert r["median_ratio"] == pytest.approx([3.0, 2.5])
     assert r["within_3x"] == [2, 3]
+    assert r["within_3x_distance"] == [4, 4]  # D^2 at most 9 floors
     # Closer on configs 0 and 1, a tie on 2 (left out), farther on 3.
     assert r["second_closer"] == 2
     assert r["sign_test_p"] == pytest.approx(1.0)

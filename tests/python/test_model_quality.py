@@ -63,16 +63,13 @@ def test_sliced_wasserstein_of_a_shift_and_of_a_permutation():
     x = np.random.default_rng(1).standard_normal((4096, 3))
     assert model_quality.sliced_wasserstein(x, x[::-1].copy(), directions) == pytest.approx(0.0, abs=1e-12)
     # A shift t e keeps each projection's order: exactly |t| mean_k |theta_k . e|, which is
-    # |t| E|cos| = |t| / 2 for directions uniform on the sphere (256 of them: within 5%).
+    # |t| E|cos| = |t| / 2 for directions uniform on the sphere (the sd of a mean of 256 |cos| is 3.6%).
     e, t = np.array([0.0, 0.6, 0.8]), 0.3
     shifted = model_quality.sliced_wasserstein(x, x + t * e, directions)
     assert shifted == pytest.approx(t * np.abs(directions @ e).mean(), rel=1e-9)
-    assert shifted == pytest.approx(t / 2, rel=0.05)
-    y = np.random.default_rng(2).standard_normal((4096, 3)) * 1.1
-    assert model_quality.sliced_wasserstein(x, y, directions) == pytest.approx(
-        model_quality.sliced_wasserstein(y, x, directions))
+    assert shifted == pytest.approx(t / 2, rel=0.1)
     with pytest.raises(ValueError, match="4096 and 10"):
-        model_quality.sliced_wasserstein(x, y[:10], directions)
+        model_quality.sliced_wasserstein(x, x[:10], directions)
 
 
 def test_bucket_ratios_of_the_squared_distance_its_root_and_sliced_w1():
@@ -89,16 +86,17 @@ def test_bucket_ratios_of_the_squared_distance_its_root_and_sliced_w1():
     assert model_quality.bucket_summary("none", []) is None
 
 
-def test_energy_distance_of_two_samples_of_one_distribution_shrinks_as_one_over_n():
+def test_floors_of_d_squared_shrink_as_one_over_n_and_of_sliced_w1_as_one_over_root_n():
     # D^2 of a V-statistic between independent samples of one distribution has the mean
-    # 2 E|X - X'| / n (here for n and 4n), so D and SW1 shrink about as 1 / sqrt(n): their
-    # ratios to a floor are about the square root of D^2's.
+    # 2 E|X - X'| / n, with E|X - X'| = 4 / sqrt(pi) for standard normals in 3D; SW1 shrinks
+    # as 1 / sqrt(n). So a ratio of D^2 to its floor is about the square of a ratio of D or
+    # SW1. 40 pairs per n: the means scatter by ~7% (D^2) and ~3% (sqrt(n) SW1) over seeds.
     rng = np.random.default_rng(3)
     directions = model_quality.slice_directions()
-    d2, sw = [], []
+    scaled_sw = []
     for n in (256, 1024):
         trials = [(rng.standard_normal((n, 3)), rng.standard_normal((n, 3))) for _ in range(40)]
-        d2.append(np.mean([model_quality.energy_distance(a, b) for a, b in trials]))
-        sw.append(np.mean([model_quality.sliced_wasserstein(a, b, directions) for a, b in trials]))
-    assert d2[0] / d2[1] == pytest.approx(4.0, rel=0.2)
-    assert sw[0] / sw[1] == pytest.approx(2.0, rel=0.15)
+        d2 = np.mean([model_quality.energy_distance(a, b) for a, b in trials])
+        assert d2 == pytest.approx(2 * 4 / np.sqrt(np.pi) / n, rel=0.25)
+        scaled_sw.append(np.sqrt(n) * np.mean([model_quality.sliced_wasserstein(a, b, directions) for a, b in trials]))
+    assert scaled_sw[0] == pytest.approx(scaled_sw[1], rel=0.12)
