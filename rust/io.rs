@@ -34,6 +34,22 @@ pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: Vec<f32>) -> R
     })
 }
 
+/// Writes named 2-D f32 arrays (name, rows, columns, row-major data) as one
+/// .npz, atomically.
+pub fn write_npz_f32(path: &Path, arrays: Vec<(&str, usize, usize, Vec<f32>)>) -> Result<()> {
+    let fail = |e: &dyn std::fmt::Display| Error::Other(format!("{}: {e}", path.display()));
+    write_atomically(path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+        let mut npz = ndarray_npy::NpzWriter::new(file);
+        for (name, rows, cols, data) in arrays {
+            let array = ndarray::Array2::from_shape_vec((rows, cols), data).map_err(|e| fail(&e))?;
+            npz.add_array(name, &array).map_err(|e| fail(&e))?;
+        }
+        npz.finish().map_err(|e| fail(&e))?;
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -190,8 +190,17 @@ struct FitArgs {
     /// Seed of the point sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Write the coefficients (vertices x 20, f32) to this .npy file.
-    #[arg(long)]
+    /// Write the fits: `.npy`, the coefficients alone (vertices x 20, f32);
+    /// `.npz`, arrays `coeffs` (vertices x 20), `positions` and `normals`
+    /// (vertices x 3, the vertices the rows belong to, in the file's units).
+    /// Row i is the file's vertex i (OBJ: its i-th `v` line; glTF: the
+    /// POSITION accessors of the default scene's mesh instances in node
+    /// order, each in accessor order). A row is the cubic P(b') of Eq. 17 in
+    /// b' = (b - x_i) / sigma_n: world axes, scaled by 1/sigma_n, centred at
+    /// vertex i, P = 0 on the surface and grad P the outward normal. Its 20
+    /// monomials: 1, x, y, z, x^2, xy, xz, y^2, yz, z^2, x^3, x^2y, x^2z,
+    /// xy^2, xyz, xz^2, y^3, y^2z, yz^2, z^3.
+    #[arg(long, verbatim_doc_comment)]
     out: Option<PathBuf>,
 }
 
@@ -247,9 +256,20 @@ fn fit(args: &FitArgs) -> Result<()> {
     for warning in s.warnings() {
         eprintln!("warning: {}: {warning}", mesh.name);
     }
+    let unused = mesh.unused_vertices();
+    if unused > 0 {
+        println!(
+            "unused vertices  {unused} in no triangle (repeated positions, whose triangles the first \
+             keeps, or vertices of dropped degenerate triangles only): their rows are fits at their positions"
+        );
+    }
     if let Some(out) = &args.out {
-        descriptors.write_npy(out)?;
-        println!("wrote            {}", out.display());
+        if out.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz")) {
+            descriptors.write_npz(&mesh, out)?;
+        } else {
+            descriptors.write_npy(out)?;
+        }
+        println!("wrote            {} (row i: vertex i of the file)", out.display());
     }
     Ok(())
 }

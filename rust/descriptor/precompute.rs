@@ -143,6 +143,21 @@ impl VertexDescriptors {
         (frame, world.rotated(frame))
     }
 
+    /// Writes `coeffs` (n x 20), and the `positions` and `normals` (n x 3) of
+    /// the vertices of `mesh` they were fitted at, as one .npz, atomically.
+    pub fn write_npz(&self, mesh: &TriangleMesh, path: &std::path::Path) -> Result<()> {
+        let n = self.coeffs.len();
+        let rows = |v: &[glam::Vec3]| v.iter().flat_map(|p| p.to_array()).collect();
+        crate::io::write_npz_f32(
+            path,
+            vec![
+                ("coeffs", n, N_COEFFS, self.coeffs.iter().flatten().copied().collect()),
+                ("positions", n, 3, rows(&mesh.positions)),
+                ("normals", n, 3, rows(&mesh.normals)),
+            ],
+        )
+    }
+
     /// Writes the coefficients as an n x 20 f32 .npy, atomically.
     pub fn write_npy(&self, path: &std::path::Path) -> Result<()> {
         let data = self.coeffs.iter().flatten().copied().collect();

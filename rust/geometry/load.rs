@@ -3,6 +3,7 @@
 //! Every loader ends in [`TriangleMesh::new`], so all meshes get the same checks:
 //! finite coordinates, valid indices, degenerate triangles dropped and counted.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use glam::{Mat4, Vec3};
@@ -49,40 +50,91 @@ fn name_of(path: &Path) -> String {
 
 /// OBJ by position indices only: normal and texture indices would split vertices
 /// along seams. File normals are used when they are per position.
+///
+/// Vertex i of the mesh is the file's i-th `v` line, whatever the order in
+/// which faces use them (tobj numbers each object's vertices by first use), so
+/// per-vertex outputs such as `sss fit`'s rows line up with the file. A vertex
+/// that repeats an earlier one's exact position takes no triangles: they are
+/// joined at the earlier one, as the same point of the surface.
 pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let options = tobj::LoadOptions {
         triangulate: true,
         single_index: false,
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _) = tobj::load_obj(path, &options).map_err(|e| Error::parse(path, e.to_string()))?;
-    let mut positions = Vec::new();
+    // Materials are not used: no .mtl file is opened.
+    let (models, _) = tobj::load_obj_buf(&mut text.as_bytes(), &options, |_| Err(tobj::LoadError::OpenFileFailed))
+        .map_err(|e| Error::parse(path, e.to_string()))?;
+    let positions = obj_positions(path, &text)?;
+    let mut first_at: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
+    for (i, p) in positions.iter().enumerate().rev() {
+        first_at.insert(p.to_array().map(f32::to_bits), i as u32);
+    }
     let mut indices = Vec::new();
-    let mut normals = Vec::new();
+    let mut file_normals = vec![None; positions.len()];
     let mut all_have_normals = true;
     for model in &models {
         let m = &model.mesh;
-        let base = positions.len() as u32;
-        positions.extend(m.positions.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
+        let file_index = m
+            .positions
+            .chunks_exact(3)
+            .map(|p| {
+                first_at
+                    .get(&[p[0], p[1], p[2]].map(f32::to_bits))
+                    .copied()
+                    .ok_or_else(|| Error::parse(path, "a face uses a position that no `v` line holds"))
+            })
+            .collect::<Result<Vec<u32>>>()?;
         indices.extend(
             m.indices
                 .chunks_exact(3)
-                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+                .map(|t| [t[0], t[1], t[2]].map(|i| file_index[i as usize])),
         );
         // Normals are per position only when their index stream equals the position's.
         let per_position = !m.normals.is_empty() && m.normal_indices == m.indices;
         all_have_normals &= per_position;
         if per_position {
-            normals.extend(m.normals.chunks_exact(3).map(|n| Vec3::new(n[0], n[1], n[2])));
-            normals.resize(positions.len(), Vec3::ZERO);
+            for (&i, n) in file_index.iter().zip(m.normals.chunks_exact(3)) {
+                file_normals[i as usize] = Some(Vec3::new(n[0], n[1], n[2]));
+            }
         }
     }
-    if positions.is_empty() {
+    if indices.is_empty() {
         return Err(Error::parse(path, "no triangles"));
     }
-    let normals = (all_have_normals && normals.len() == positions.len()).then_some(normals);
-    TriangleMesh::new(name_of(path), positions, indices, normals)
+    let normals = all_have_normals.then(|| file_normals.into_iter().map(|n| n.unwrap_or(Vec3::ZERO)).collect());
+    let mut mesh = TriangleMesh::new(name_of(path), positions, indices, normals)?;
+    // A repeated position is the same point of the surface, with its normal.
+    for i in 0..mesh.positions.len() {
+        let first = first_at[&mesh.positions[i].to_array().map(f32::to_bits)] as usize;
+        mesh.normals[i] = mesh.normals[first];
+    }
+    Ok(mesh)
+}
+
+/// The positions of the file's `v` lines in order, parsed as tobj parses them
+/// (three f32 coordinates, divided by an optional fourth, w).
+fn obj_positions(path: &Path, text: &str) -> Result<Vec<Vec3>> {
+    let mut positions = Vec::new();
+    for line in text.lines() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("v") {
+            continue;
+        }
+        let values: Vec<f32> = words
+            .map(str::parse)
+            .collect::<std::result::Result<_, _>>()
+            .unwrap_or_default();
+        let p = match values[..] {
+            [x, y, z, w] => Vec3::new(x / w, y / w, z / w),
+            [x, y, z] | [x, y, z, _, _, _] => Vec3::new(x, y, z),
+            _ => return Err(Error::parse(path, format!("unreadable `v` line '{line}'"))),
+        };
+        positions.push(p);
+    }
+    Ok(positions)
 }
 
 /// Every triangle primitive of the default (or first) scene, transformed to world space.

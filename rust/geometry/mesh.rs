@@ -124,6 +124,15 @@ impl TriangleMesh {
         })
     }
 
+    /// Vertices that no (non-degenerate) triangle uses.
+    pub fn unused_vertices(&self) -> usize {
+        let mut used = vec![false; self.positions.len()];
+        for &i in self.indices.iter().flatten() {
+            used[i as usize] = true;
+        }
+        used.iter().filter(|&&u| !u).count()
+    }
+
     pub fn triangle(&self, face: usize) -> [Vec3; 3] {
         self.indices[face].map(|i| self.positions[i as usize])
     }
