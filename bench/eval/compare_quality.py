@@ -4,7 +4,7 @@ Two `bench/model_quality.py` results on one evaluation set share the tracer
 exits of every config, so their difference is measured config by config,
 not only as two averages that each config's noise moves:
 
-    python bench/compare_quality.py bench/results/model_quality_v9_mirror.json bench/results/model_quality.json
+    python bench/eval/compare_quality.py bench/results/model_quality_v9_mirror.json bench/results/model_quality.json
 
 Prints, for the configs both results hold: each model's ratio (mean distance
 D^2 over mean noise floor, the README's measure) and the same ratio of the

@@ -1,6 +1,6 @@
 """Error against time per scene and method: the evaluation of issue 7.
 
-    python bench/error_time.py [--scenes default soap taper matrix] [--budgets 1 2 4 8 16]
+    python bench/eval/error_time.py [--scenes default soap taper matrix] [--budgets 1 2 4 8 16]
 
 For each scene:
 1. A converged reference: volpath at --reference-spp, rendered as chunks of
@@ -29,7 +29,18 @@ from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
-from common import METHODS, ROOT, machine, release_binary, run_json, save_figure, write_json, write_text
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import (  # noqa: E402
+    METHODS,
+    ROOT,
+    machine,
+    release_binary,
+    run_json,
+    save_figure,
+    write_json,
+    write_text,
+)
 
 # Reference spp per independently seeded chunk (the chunks' spread gives the reference's noise).
 REFERENCE_CHUNK = 256
@@ -326,7 +337,7 @@ def main() -> None:
         print(f"{scene}: reference and {len(a.budgets)} budgets x {len(METHODS)} methods", flush=True)
         results.append(evaluate_scene(binary, scene, a))
     record = {
-        "command": "python bench/error_time.py " + " ".join(sys.argv[1:]),
+        "command": "python bench/eval/error_time.py " + " ".join(sys.argv[1:]),
         "machine": machine(),
         "scenes": results,
     }

@@ -1,7 +1,7 @@
 """Log-log plot of samples/s against batch size for both backends.
 
     target/release/sss bench-infer --json > bench/results/inference.json
-    python bench/plot_inference.py bench/results/inference.json bench/results/inference.png
+    python bench/eval/plot_inference.py bench/results/inference.json bench/results/inference.png
 """
 import json
 import os

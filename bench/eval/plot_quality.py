@@ -1,7 +1,7 @@
 """Per-config ratio to the noise floor against the tracer's exit spread (r90),
 from a bench/model_quality.py result.
 
-    python bench/plot_quality.py bench/results/model_quality.json bench/results/model_spread.png
+    python bench/eval/plot_quality.py bench/results/model_quality.json bench/results/model_spread.png
 """
 import json
 import sys
@@ -12,8 +12,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from common import save_figure  # noqa: E402
-from model_quality import SPREAD_BOUNDS  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import save_figure  # noqa: E402
+from bench.metrics import SPREAD_BOUNDS  # noqa: E402
 
 
 def main(source: str, target: str) -> None:

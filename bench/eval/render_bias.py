@@ -1,6 +1,6 @@
 """Render-level bias of learned models at equal spp, against error_time.py's volpath reference.
 
-    python bench/render_bias.py --scene default --models models OTHER_MODEL_DIR [--spp 256] [--fresh]
+    python bench/eval/render_bias.py --scene default --models models OTHER_MODEL_DIR [--spp 256] [--fresh]
 
 The reference is error_time.py's (volpath in seeded chunks of 256 spp, cached
 under out/eval/<scene>/; rendered here first where missing, with
@@ -36,8 +36,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, machine, release_binary, write_json
-from error_time import REFERENCE_CHUNK, read_exr, reference_chunks, render
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import ROOT, machine, release_binary, write_json  # noqa: E402
+from bench.eval.error_time import REFERENCE_CHUNK, read_exr, reference_chunks, render  # noqa: E402
 
 SEEDS = (21, 22)
 TILE = 8
@@ -143,7 +145,7 @@ def main() -> None:
     for r in table:
         root = "-" if r["relative_l2"] is None else f"{r['relative_l2']:.4f}"
         print(f"| {r['method']} | {r['against']} | {r['value']:.2e} | {r['standard_error']:.1e} | {root} |")
-    write_json(a.json, {"command": "python bench/render_bias.py " + " ".join(sys.argv[1:]), "machine": machine(),
+    write_json(a.json, {"command": "python bench/eval/render_bias.py " + " ".join(sys.argv[1:]), "machine": machine(),
                         "scene": a.scene, "resolution": a.res, "spp": [a.spp] * len(SEEDS),
                         "reference_spp": a.reference_spp, "models": [{"dir": n, "training_steps": s}
                                                                      for n, s, _ in models],

@@ -1,6 +1,6 @@
 """Samples/s of a scene per subsurface method and per inference backend.
 
-    python bench/render_methods.py [--scene scenes/default.gltf] [--spp 16] [--res 320 240]
+    python bench/eval/render_methods.py [--scene scenes/default.gltf] [--spp 16] [--res 320 240]
 
 Runs the release `render` binary once per (method, backend) at equal spp,
 one after another on an otherwise idle machine, and writes
@@ -14,7 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from common import METHODS, ROOT, machine, release_binary, run_json, write_json
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import METHODS, ROOT, machine, release_binary, run_json, write_json  # noqa: E402
 
 
 def run(binary: Path, scene: str, method: str, backend: str, args: argparse.Namespace, out: Path) -> dict:
@@ -57,7 +58,7 @@ def main() -> None:
         r["speedup_vs_volpath"] = volpath["seconds"] / r["seconds"]
 
     record = {
-        "command": "python bench/render_methods.py " + " ".join(sys.argv[1:]),
+        "command": "python bench/eval/render_methods.py " + " ".join(sys.argv[1:]),
         "machine": machine(),
         "runs": rows,
     }

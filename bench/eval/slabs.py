@@ -1,6 +1,6 @@
 """Slabs under a collimated beam, tracer against model (the paper's Fig. 12).
 
-    python bench/slabs.py [--paths 200000]
+    python bench/eval/slabs.py [--paths 200000]
 
 For slabs of several optical thicknesses and anisotropies, at normal and
 oblique (60 degree) incidence, runs `sss trace --slab` (the random walk in the
@@ -19,7 +19,9 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, release_binary, run_json, save_figure, write_json
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import ROOT, release_binary, run_json, save_figure, write_json  # noqa: E402
 
 # (optical thickness sigma_t * T, g, theta degrees); albedo 0.99, eta 1.33, T = 1.
 CONFIGS = [(tau, g, theta) for tau in (2.0, 8.0, 32.0) for g in (0.0, 0.9) for theta in (0.0, 60.0)]
@@ -111,7 +113,7 @@ def main() -> None:
     fig.tight_layout()
     png = args.json.with_suffix(".png")
     save_figure(fig, png)
-    record = {"command": "python bench/slabs.py " + " ".join(sys.argv[1:]), "paths": args.paths, "rows": rows}
+    record = {"command": "python bench/eval/slabs.py " + " ".join(sys.argv[1:]), "paths": args.paths, "rows": rows}
     write_json(args.json, record)
     print(f"wrote {args.json} and {png}")
 

@@ -1,6 +1,6 @@
 """How close the model's architecture gets when trained on the evaluation configs themselves.
 
-`model_quality.py` measures a model against configs it has never been
+`bench/eval/model_quality.py` measures a model against configs it has never been
 trained on. This script asks what the same networks can represent at all:
 it fine-tunes a training checkpoint on the first 4096 tracer exits of every
 config of an evaluation set (same loss, surface steps and standardisation as
@@ -13,11 +13,11 @@ learning the map from shapes to distributions across the whole training set.
 With `--per-config` each config gets its own copy of the checkpoint, so the
 ratio is what the decoder family can represent one distribution at a time.
 
-    python bench/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 \\
+    python bench/experiments/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 \\
         --steps 36000 --out bench/results/capacity.json
-    python bench/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
+    python bench/experiments/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
         --per-config --steps 2000 --decay-steps 500 --eval-every 500 --out bench/results/capacity_per_config.json
-    python bench/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
+    python bench/experiments/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
         --steps 96000 --decay-steps 24000 --eval-every 24000 --out bench/results/capacity_joint48.json
 
 The last two give each config the same 1M training samples (2000 x 512),
@@ -36,10 +36,12 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from common import ROOT, write_json
-from model_quality import SAMPLES, energy_distance, floored_configs, mean_distance, params_sampler
 
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import ROOT, write_json  # noqa: E402
+from bench.evaluation import SAMPLES, floored_configs, params_sampler  # noqa: E402
+from bench.metrics import energy_distance, mean_distance  # noqa: E402
+
 import jax  # noqa: E402
 
 from jax_train import data as data_lib  # noqa: E402

@@ -2,12 +2,12 @@
 
 For the configs of an evaluation set, the second 4096 tracer exits are
 perturbed in known ways and compared with the first 4096, exactly as
-`model_quality.py` compares model samples, by D^2, D = sqrt(D^2) and sliced
+`bench/eval/model_quality.py` compares model samples, by D^2, D = sqrt(D^2) and sliced
 W1; each ratio is the mean distance over the mean noise floor. A 5% error in
 spread alone, for example, puts a perfect shape at about 2.5x the floor in
 D^2, 1.6x in D.
 
-    python bench/distance_calibration.py --data data/eval-v2 --configs 80 [--out bench/results/distance_calibration.json]
+    python bench/experiments/distance_calibration.py --data data/eval-v2 --configs 80 [--out bench/results/distance_calibration.json]
 """
 from __future__ import annotations
 
@@ -16,8 +16,17 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from common import write_json
-from model_quality import energy_distance, floored_configs, mean_distance, ratio_rows, slice_directions, sliced_wasserstein
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import write_json  # noqa: E402
+from bench.evaluation import floored_configs  # noqa: E402
+from bench.metrics import (  # noqa: E402
+    energy_distance,
+    mean_distance,
+    ratio_rows,
+    slice_directions,
+    sliced_wasserstein,
+)
 
 
 def perturbations(b: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:

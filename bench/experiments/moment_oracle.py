@@ -4,22 +4,26 @@ For each config of an evaluation set, the model's decoded exits (before
 the surface steps) are corrected so that a moment of their distribution
 matches the second 4096 tracer exits' (the set that the noise floor
 compares with the first 4096), then put through the model's surface steps
-and compared with the first 4096, exactly as `model_quality.py` does. The
+and compared with the first 4096, exactly as `bench/eval/model_quality.py` does. The
 corrections know the answer, so each ratio bounds from below what any
 per-config correction of that moment (a scale net, for example) can reach.
 
-    python bench/moment_oracle.py --model models --data data/eval-v2 --configs 240 \
+    python bench/experiments/moment_oracle.py --model models --data data/eval-v2 --configs 240 \
         [--out bench/results/moment_oracle.json]
-    python bench/moment_oracle.py --model models --data data/eval-v2 --start 240 --configs 512 \
+    python bench/experiments/moment_oracle.py --model models --data data/eval-v2 --start 240 --configs 512 \
         [--out bench/results/moment_oracle_rest.json]
 """
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
-from common import write_json
-from model_quality import SAMPLES, decoded_exit_study, energy_distance, mean_distance, ratio_rows
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import write_json  # noqa: E402
+from bench.evaluation import SAMPLES, decoded_exit_study  # noqa: E402
+from bench.metrics import energy_distance, mean_distance, ratio_rows  # noqa: E402
 
 
 def _power(cov: np.ndarray, p: float) -> np.ndarray:

@@ -9,22 +9,24 @@ of P < 0 on a grid (scipy.ndimage.label) over a box that holds the tracer's
 exits and 99% of the model's, finds the model's exits whose inner side lies
 in another component (and the tracer's, which should be none), redraws
 those up to --tries times as a renderer could, and scores both sets of
-exits as `model_quality.py` does (4096 samples, half from the mirror image,
+exits as `bench/eval/model_quality.py` does (4096 samples, half from the mirror image,
 the scale net, the model's surface steps).
 
-    python bench/reachability.py --model models --data data/eval-v2 --configs 240 \\
+    python bench/experiments/reachability.py --model models --data data/eval-v2 --configs 240 \\
         --out bench/results/reachability.json
 """
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
-from common import ROOT, write_json
-from model_quality import SAMPLES, decoded_exit_study, energy_distance, mean_distance, ratio_rows
 from scipy import ndimage
 
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.common import ROOT, write_json  # noqa: E402
+from bench.evaluation import SAMPLES, decoded_exit_study  # noqa: E402
+from bench.metrics import energy_distance, mean_distance, ratio_rows  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
 
 #: Grid cells per axis at most, and the finest spacing (sigma_n): the tracer

@@ -1,4 +1,4 @@
-"""bench/compare_quality.py: the paired statistics on results whose answer is known."""
+"""bench/eval/compare_quality.py: the paired statistics on results whose answer is known."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 
 from conftest import REPO_ROOT
 
-sys.path.insert(0, str(REPO_ROOT / "bench"))
-import compare_quality  # noqa: E402
+sys.path.insert(0, str(REPO_ROOT))
+from bench.eval import compare_quality  # noqa: E402
 
 
 def result(distances, floors):

@@ -315,7 +315,7 @@ def _eval_set(sss_bin, out: Path, frame: str) -> Path:
 def test_the_frames_differ_by_a_rotation_about_z(sss_bin, tmp_path):
     """Both frames of the same configs: z-only terms agree, the normal frame has c3 = 0,
     c2 >= 0 and the same tangential gradient length, and exits lie on P = 0 in each;
-    bench/model_quality.py refuses the authors' frame for a normal-frame model."""
+    bench/evaluation.py refuses the authors' frame for a normal-frame model."""
     normal = _eval_set(sss_bin, tmp_path / "normal", "normal")
     authors = _eval_set(sss_bin, tmp_path / "authors", "authors")
     sets = {}
@@ -340,10 +340,9 @@ def test_the_frames_differ_by_a_rotation_about_z(sss_bin, tmp_path):
     assert np.max(np.abs(cn[:, 2])) < 1e-6 and np.min(cn[:, 1]) > 0
     np.testing.assert_allclose(cn[:, 1], np.hypot(ca[:, 1], ca[:, 2]), rtol=0, atol=1e-5)
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-    import model_quality
+    from bench import evaluation
 
-    assert len(list(model_quality.load_eval_set(normal, "normal"))) == 32
-    assert len(list(model_quality.load_eval_set(authors, "authors"))) == 32
+    assert len(list(evaluation.load_eval_set(normal, "normal"))) == 32
+    assert len(list(evaluation.load_eval_set(authors, "authors"))) == 32
     with pytest.raises(SystemExit, match="authors frame; the model reads the normal frame"):
-        next(model_quality.load_eval_set(authors, "normal"))
+        next(evaluation.load_eval_set(authors, "normal"))

@@ -1,4 +1,4 @@
-"""bench/reachability.py: which sheets of P = 0 bound the entry's component of P < 0."""
+"""bench/experiments/reachability.py: which sheets of P = 0 bound the entry's component of P < 0."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 
 from conftest import REPO_ROOT
 
-sys.path.insert(0, str(REPO_ROOT / "bench"))
-import reachability  # noqa: E402
+sys.path.insert(0, str(REPO_ROOT))
+from bench.experiments import reachability  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
 
 

@@ -1,4 +1,4 @@
-"""bench/render_bias.py: the bias estimates on images whose bias is known."""
+"""bench/eval/render_bias.py: the bias estimates on images whose bias is known."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 
 from conftest import REPO_ROOT
 
-sys.path.insert(0, str(REPO_ROOT / "bench"))
-import render_bias  # noqa: E402
+sys.path.insert(0, str(REPO_ROOT))
+from bench.eval import render_bias  # noqa: E402
 
 SHAPE = (60, 80, 3)
 

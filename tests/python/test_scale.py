@@ -14,7 +14,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
 
 from jax_train import data as data_lib  # noqa: E402
 from jax_train import export as export_lib  # noqa: E402
@@ -79,9 +78,9 @@ def test_fit_recovers_a_known_function_and_the_shrink_weight_is_least_squares():
 def test_the_scale_net_brings_the_models_scale_to_the_known_radius(scaled):
     # Every exit of the data lies at |x| = 2: s_tracer = log 2 exactly. The model,
     # trained for 40 steps, is off; its exits scaled by the installed net and put
-    # through the same surface steps, as bench/model_quality.py samples them,
+    # through the same surface steps, as bench/evaluation.py samples them,
     # are at least 4x closer to log 2 in rms over the validation configs.
-    import model_quality as mq
+    from bench import evaluation
 
     t = np.load(scaled["root"] / "work" / "targets.npz")
     np.testing.assert_allclose(t["s_tracer"], np.log(2.0), rtol=1e-6)
@@ -91,7 +90,7 @@ def test_the_scale_net_brings_the_models_scale_to_the_known_radius(scaled):
     z = np.random.default_rng(1).standard_normal((2048, 4)).astype(np.float32)
     errors = {}
     for scale in (False, True):
-        sample, _, _ = mq.onnx_sampler(scaled["models"], None, scale)
+        sample, _, _ = evaluation.onnx_sampler(scaled["models"], None, scale)
         errors[scale] = scale_lib.rms(
             np.array([np.log(np.linalg.norm(sample(f, z)[0], axis=1).mean()) for f in features]) - np.log(2.0)
         )

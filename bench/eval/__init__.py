@@ -1,0 +1,1 @@
+"""Evaluation commands: each writes a result that docs/results.md cites."""

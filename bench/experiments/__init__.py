@@ -1,0 +1,1 @@
+"""Studies of the model: each writes a result that a docs/notebook/ entry cites."""
