@@ -1,13 +1,13 @@
 """Paired comparison of two models on the same evaluation configs.
 
-Two `bench/model_quality.py` results on one evaluation set share the tracer
+Two `bench/eval/model_quality.py` results on one evaluation set share the tracer
 exits of every config, so their difference is measured config by config,
 not only as two averages that each config's noise moves:
 
-    python bench/eval/compare_quality.py bench/results/model_quality_v9_mirror.json bench/results/model_quality.json
+    python bench/eval/compare_quality.py docs/notebook/2026-12-18-mirror/model_quality_v9_mirror.json bench/results/model_quality.json
 
 Prints, for the configs both results hold: each model's ratio (mean distance
-D^2 over mean noise floor, the README's measure) and the same ratio of the
+D^2 over mean noise floor, docs/results.md) and the same ratio of the
 metric D = sqrt(D^2), the median per-config ratio (of D^2, and of D),
 how many configs are within 3x of their floor (in D^2 and in D), on how many the second model
 is closer than the first with the two-sided sign test's p (ties left out),

@@ -5,7 +5,7 @@
 Runs the release `render` binary once per (method, backend) at equal spp,
 one after another on an otherwise idle machine, and writes
 bench/results/render_methods.json plus a markdown table on stdout (the
-README's table). Speed-ups are ratios measured in the same run.
+table in docs/results.md). Speed-ups are ratios measured in the same run.
 """
 
 from __future__ import annotations

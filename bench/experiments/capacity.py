@@ -14,11 +14,11 @@ With `--per-config` each config gets its own copy of the checkpoint, so the
 ratio is what the decoder family can represent one distribution at a time.
 
     python bench/experiments/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 \\
-        --steps 36000 --out bench/results/capacity.json
+        --steps 36000 --out docs/notebook/2026-12-14-capacity/capacity.json
     python bench/experiments/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
-        --per-config --steps 2000 --decay-steps 500 --eval-every 500 --out bench/results/capacity_per_config.json
+        --per-config --steps 2000 --decay-steps 500 --eval-every 500 --out docs/notebook/2026-12-14-capacity/capacity_per_config.json
     python bench/experiments/capacity.py --checkpoint data/runs/v5/checkpoint.npz --data data/seen-v2 --configs 48 \\
-        --steps 96000 --decay-steps 24000 --eval-every 24000 --out bench/results/capacity_joint48.json
+        --steps 96000 --decay-steps 24000 --eval-every 24000 --out docs/notebook/2026-12-14-capacity/capacity_joint48.json
 
 The last two give each config the same 1M training samples (2000 x 512),
 alone and sharing one network. `--widen 128` first widens the hidden layers

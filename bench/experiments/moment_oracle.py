@@ -9,9 +9,9 @@ corrections know the answer, so each ratio bounds from below what any
 per-config correction of that moment (a scale net, for example) can reach.
 
     python bench/experiments/moment_oracle.py --model models --data data/eval-v2 --configs 240 \
-        [--out bench/results/moment_oracle.json]
+        [--out docs/notebook/2026-12-18-against-the-bar/moment_oracle.json]
     python bench/experiments/moment_oracle.py --model models --data data/eval-v2 --start 240 --configs 512 \
-        [--out bench/results/moment_oracle_rest.json]
+        [--out docs/notebook/2026-12-18-against-the-bar/moment_oracle_rest.json]
 """
 from __future__ import annotations
 

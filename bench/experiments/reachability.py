@@ -13,7 +13,7 @@ exits as `bench/eval/model_quality.py` does (4096 samples, half from the mirror 
 the scale net, the model's surface steps).
 
     python bench/experiments/reachability.py --model models --data data/eval-v2 --configs 240 \\
-        --out bench/results/reachability.json
+        --out docs/notebook/2026-12-18-against-the-bar/reachability.json
 """
 from __future__ import annotations
 
