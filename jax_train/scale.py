@@ -3,6 +3,7 @@
 Usage::
 
     python jax_train/scale.py --model models --data data/v4 --work out/scale-v9
+    python jax_train/scale.py --config jax_train/configs/shipped.toml --stage scale
 
 Why. Per config, the decoder's scale s = log mean |exit| (the exit's
 distance from the entry, scaled incident frame) is off by ~6% rms, both
@@ -35,7 +36,7 @@ Then ``scale.onnx`` (``features`` [B, 23] raw and ``latent`` [B, 64] ->
 +-``--bound``) is traced with jax2onnx, checked against JAX on 10 000
 inputs, added to ``--model``'s ``model.json`` (``graphs.scale``,
 ``networks.scale_net``, ``scale``) with its parity rows in ``parity.npz``,
-and the files are replaced only after :func:`export.read_metadata` accepts
+and the files are replaced only after :func:`model_folder.read_metadata` accepts
 the new folder.
 """
 
@@ -44,7 +45,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import shutil
 import sys
 import time
@@ -62,12 +62,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jax_train import config as config_lib  # noqa: E402
 from jax_train import data as data_lib  # noqa: E402
 from jax_train import export as export_lib  # noqa: E402
+from jax_train import losses as losses_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
+from jax_train import model_folder as folder_lib  # noqa: E402
+from jax_train import onnx_graphs as graphs_lib  # noqa: E402
 from jax_train import train as train_lib  # noqa: E402
+from jax_train.files import atomic_write_bytes  # noqa: E402
 
-SCALE_FILE = export_lib.SCALE_FILE
+SCALE_FILE = folder_lib.SCALE_FILE
 NET = "scale_net"
 #: |log_scale| is clipped to this by default (factors 0.61 to 1.65): all but 392 of the
 #: shipped net's corrections on data/v4's 1 048 064 configs lie within it, and a ReLU net far
@@ -101,10 +106,10 @@ def model_scale_fn(params: model_lib.Params, stats: data_lib.Standardization, st
 
     @jax.jit
     def fn(features, key):
-        x = train_lib.standardize(features, stats.feature_mean, stats.feature_std)
+        x = losses_lib.standardize(features, stats.feature_mean, stats.feature_std)
         latent = model_lib.feature_net(params, x)
         coefficients = features[:, : model_lib.NUM_COEFFICIENTS]
-        exits = train_lib.prior_samples(params, latent, coefficients, key, samples, stats, steps)
+        exits = losses_lib.prior_samples(params, latent, coefficients, key, samples, stats, steps)
         exits = exits * stats.exit_std + stats.exit_mean  # [B, samples, 3], raw
         return jnp.log(jnp.linalg.norm(exits, axis=-1).mean(axis=1))
 
@@ -237,7 +242,7 @@ def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
-    train_lib.atomic_write_bytes(path, buffer.getvalue())
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def layers_to_arrays(layers: tuple[model_lib.Dense, ...]) -> dict[str, np.ndarray]:
@@ -264,7 +269,7 @@ def scale_fn(arrays: dict[str, np.ndarray], bound: float):
     layers = arrays_to_layers(arrays)
 
     def fn(features, latent):
-        x = train_lib.standardize(features, arrays["features.mean"], arrays["features.std"])
+        x = losses_lib.standardize(features, arrays["features.mean"], arrays["features.std"])
         return jnp.clip(apply_net(layers, student_inputs(x, latent))[:, None], -bound, bound)
 
     return fn
@@ -277,13 +282,13 @@ def train_scale(
     """Runs (or resumes) the three phases; returns the student's named arrays (w folded in,
     with the standardisation) and the numbers that go into model.json's ``scale``."""
     if not 0 < bound < float("inf"):
-        raise export_lib.ExportError(f"--bound {bound}: want a positive finite clip")
-    meta, params, stats = export_lib.load_exported(model)
+        raise graphs_lib.ExportError(f"--bound {bound}: want a positive finite clip")
+    meta, params, stats = folder_lib.load_exported(model)
     steps = int(meta.get("surface", {}).get("steps", 0))
     work.mkdir(parents=True, exist_ok=True)
     # What each phase's file was made from; a rerun with other inputs is refused.
     vae = hashlib.sha256(
-        b"".join((model / name).read_bytes() for name in (export_lib.FEATURES_FILE, export_lib.DECODER_FILE))
+        b"".join((model / name).read_bytes() for name in (folder_lib.FEATURES_FILE, folder_lib.DECODER_FILE))
     ).hexdigest()
     made_from = {
         "targets": json.dumps({"manifest": data_lib.read_manifest(data)[1], "model": vae, "samples": samples,
@@ -306,7 +311,7 @@ def train_scale(
     def save(phase: str, arrays: dict[str, np.ndarray]) -> None:
         save_npz(work / f"{phase}.npz", {**arrays, "made_from": np.array(made_from[phase])})
     standardize = lambda f: np.asarray(  # noqa: E731
-        train_lib.standardize(f, stats.feature_mean, stats.feature_std), np.float32
+        losses_lib.standardize(f, stats.feature_mean, stats.feature_std), np.float32
     )
 
     if not (work / "targets.npz").exists():
@@ -369,26 +374,23 @@ def install(model: Path, arrays: dict[str, np.ndarray], numbers: dict) -> dict:
     """Writes ``scale.onnx`` and the amended model.json / parity.npz into ``model``.
 
     Raises:
-      export.ExportError: if onnxruntime and JAX disagree (nothing is replaced).
+      onnx_graphs.ExportError: if onnxruntime and JAX disagree (nothing is replaced).
     """
     import onnxruntime as ort
 
-    meta, params, stats = export_lib.load_exported(model)
+    meta, params, stats = folder_lib.load_exported(model)
     config = model_lib.ModelConfig.from_json(meta["model"])
     bound = numbers["bound"]
     fn = jax.jit(scale_fn(arrays, bound))
     s = meta["standardization"]["features"]
     latent_fn = jax.jit(
-        lambda f: model_lib.feature_net(params, train_lib.standardize(f, stats.feature_mean, stats.feature_std))
+        lambda f: model_lib.feature_net(params, losses_lib.standardize(f, stats.feature_mean, stats.feature_std))
     )
-    proto = export_lib.trace_named(
+    proto = graphs_lib.trace_named(
         "scale", lambda a: scale_fn(a, bound), arrays, [("B", config.num_features), ("B", config.feature_dim)],
         ["features", "latent"], ["log_scale"],
     )
-    tmp = model / f".scale-tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    with folder_lib.staging(model, "scale") as tmp:
         (tmp / SCALE_FILE).write_bytes(proto.SerializeToString())
         rng = np.random.default_rng(export_lib.VERIFY_SEED)
         noise = rng.standard_normal((export_lib.PARITY_SAMPLES, config.num_features))
@@ -399,21 +401,21 @@ def install(model: Path, arrays: dict[str, np.ndarray], numbers: dict) -> dict:
         want = np.asarray(fn(inputs, latent))
         diff = float(np.max(np.abs(have.astype(np.float64) - want)))
         if not diff <= export_lib.PARITY_TOLERANCE:
-            raise export_lib.ExportError(
+            raise graphs_lib.ExportError(
                 f"{SCALE_FILE}: onnxruntime and JAX disagree by {diff} > {export_lib.PARITY_TOLERANCE}; not written"
             )
-        parity = dict(np.load(model / export_lib.PARITY_FILE))
+        parity = dict(np.load(model / folder_lib.PARITY_FILE))
         # From the parity rows' JAX latent, as the VAE graphs' parity is checked.
         parity["log_scale"] = np.asarray(fn(parity["features"], parity["latent"]), np.float32)
-        with open(tmp / export_lib.PARITY_FILE, "wb") as f:
+        with open(tmp / folder_lib.PARITY_FILE, "wb") as f:
             np.savez(f, **parity)
         layers = arrays_to_layers(arrays)
         meta["graphs"]["scale"] = {
             "file": SCALE_FILE,
-            "inputs": export_lib._io([("features", config.num_features), ("latent", config.feature_dim)]),
-            "outputs": export_lib._io([("log_scale", 1)]),
+            "inputs": folder_lib.graph_io([("features", config.num_features), ("latent", config.feature_dim)]),
+            "outputs": folder_lib.graph_io([("log_scale", 1)]),
             "networks": [NET],
-            "opset": export_lib.OPSET,
+            "opset": folder_lib.OPSET,
         }
         meta["networks"][NET] = {
             "graph": "scale",
@@ -441,36 +443,41 @@ def install(model: Path, arrays: dict[str, np.ndarray], numbers: dict) -> dict:
             "onnxruntime_max_abs_diff": diff,
         }
         meta["parity"]["arrays"]["log_scale"] = [int(parity["features"].shape[0]), 1]
-        meta["files_sha256"][SCALE_FILE] = hashlib.sha256((tmp / SCALE_FILE).read_bytes()).hexdigest()
-        meta["files_sha256"][export_lib.PARITY_FILE] = hashlib.sha256(
-            (tmp / export_lib.PARITY_FILE).read_bytes()
-        ).hexdigest()
-        (tmp / export_lib.METADATA_FILE).write_text(json.dumps(meta, indent=2) + "\n")
-        for name in (export_lib.FEATURES_FILE, export_lib.DECODER_FILE):
+        meta["files_sha256"].update(folder_lib.files_sha256(tmp, (SCALE_FILE, folder_lib.PARITY_FILE)))
+        folder_lib.write_metadata(tmp, meta)
+        for name in (folder_lib.FEATURES_FILE, folder_lib.DECODER_FILE):
             shutil.copyfile(model / name, tmp / name)
-        export_lib.read_metadata(tmp)
-        for name in (SCALE_FILE, export_lib.PARITY_FILE, export_lib.METADATA_FILE):
-            os.replace(tmp / name, model / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        folder_lib.read_metadata(tmp)
+        folder_lib.publish(tmp, model, (SCALE_FILE, folder_lib.PARITY_FILE, folder_lib.METADATA_FILE))
     return meta
 
 
-def main(argv: list[str] | None = None) -> int:
-    """CLI entry point; returns the exit status."""
+def build_parser() -> argparse.ArgumentParser:
+    """scale.py's options (``--help``); a config's keys are their names (config.py)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    config_lib.add_options(p)
     p.add_argument("--model", type=Path, required=True, help="exported model folder (amended in place)")
     p.add_argument("--data", type=Path, required=True, help="gen-data set of the model's frame")
     p.add_argument("--work", type=Path, required=True, help="folder for the phases' files (resumes from them)")
     p.add_argument("--samples", type=int, default=64, help="model exits per config for s_model")
     p.add_argument("--min-exits", type=int, default=32, help="tracer exits a config needs to teach")
-    p.add_argument("--teacher", type=train_lib._widths, default=(256, 256, 256), help="teacher hidden widths")
+    p.add_argument("--teacher", type=train_lib.layer_widths, default=(256, 256, 256), help="teacher hidden widths")
     p.add_argument("--teacher-steps", type=int, default=30_000)
-    p.add_argument("--student", type=train_lib._widths, default=(128, 128), help="student (shipped) hidden widths")
+    p.add_argument("--student", type=train_lib.layer_widths, default=(128, 128), help="student (shipped) hidden widths")
     p.add_argument("--student-steps", type=int, default=40_000)
     p.add_argument("--bound", type=float, default=BOUND, help="clip of |log_scale|")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; returns the exit status."""
+    p = build_parser()
+    try:
+        argv, _ = config_lib.expand(p, sys.argv[1:] if argv is None else list(argv))
+    except config_lib.ConfigError as e:
+        p.error(str(e))
     a = p.parse_args(argv)
     start = time.monotonic()
     try:
@@ -480,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
             a.samples, a.min_exits, a.seed, not a.no_progress, a.bound,
         )
         install(a.model, arrays, numbers)
-    except (data_lib.DataError, export_lib.ExportError, export_lib.ModelMismatchError) as e:
+    except (data_lib.DataError, graphs_lib.ExportError, folder_lib.ModelMismatchError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     v = numbers["validation"]

@@ -261,11 +261,11 @@ def test_an_evaluation_set_loads_but_does_not_train(tmp_path):
     )
     ds = data_lib.load_dataset(root)
     assert ds.train.size == 0 and ds.validation.size == 128
-    from jax_train import train as train_lib
+    from jax_train import loop as loop_lib
 
     with pytest.raises(data_lib.DataError, match="the training split is empty"):
-        train_lib.train(
-            train_lib.TrainOptions(data=root, out=tmp_path / "run", steps=1, progress=False)
+        loop_lib.train(
+            loop_lib.TrainOptions(data=root, out=tmp_path / "run", steps=1, progress=False)
         )
 
 

@@ -17,10 +17,15 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
+from jax_train import checkpoint as checkpoint_lib  # noqa: E402
 from jax_train import export as export_lib  # noqa: E402
+from jax_train import loop as loop_lib  # noqa: E402
+from jax_train import losses as losses_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
+from jax_train import model_folder as folder_lib  # noqa: E402
+from jax_train import onnx_graphs as graphs_lib  # noqa: E402
+from jax_train import step as step_lib  # noqa: E402
 from jax_train import synthetic  # noqa: E402
-from jax_train import train as train_lib  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", str(REPO / "target" / "jax-compilation-cache"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -34,8 +39,8 @@ def trained(tmp_path_factory):
     data = synthetic.write_dataset(
         root / "data", synthetic.SyntheticSpec(shards=2, configs_per_shard=64, exits_per_config=4)
     )
-    train_lib.train(
-        train_lib.TrainOptions(
+    loop_lib.train(
+        loop_lib.TrainOptions(
             data=data, out=root / "run", steps=60, batch=64, val_every=30, progress=False,
             model=model_lib.ModelConfig(surface_steps=2),
         )  # fmt: skip
@@ -46,12 +51,12 @@ def trained(tmp_path_factory):
 
 
 def reference(
-    ckpt: train_lib.Checkpoint, features: np.ndarray, z: np.ndarray
+    ckpt: checkpoint_lib.Checkpoint, features: np.ndarray, z: np.ndarray
 ) -> dict[str, np.ndarray]:
     """The render-time model straight from the checkpoint (not via export's own functions)."""
     s = ckpt.meta["standardization"]
     mean, std = np.float32(s["feature_mean"]), np.float32(s["feature_std"])
-    latent = model_lib.feature_net(ckpt.params, train_lib.standardize(features, mean, std))
+    latent = model_lib.feature_net(ckpt.params, losses_lib.standardize(features, mean, std))
     absorption = model_lib.absorption_net(ckpt.params, latent)
     exit_std = model_lib.decoder(ckpt.params, latent, z)
     exit_ = exit_std * np.float32(s["exit_std"]) + np.float32(s["exit_mean"])
@@ -81,7 +86,7 @@ def test_writes_the_four_files(trained):
 
 
 def test_onnxruntime_matches_jax_on_10000_inputs(trained):
-    ckpt = train_lib.load_checkpoint(trained["checkpoint"])
+    ckpt = checkpoint_lib.load_checkpoint(trained["checkpoint"])
     config = model_lib.ModelConfig.from_json(ckpt.meta["run"]["model"])
     inputs = export_lib.random_inputs(ckpt.meta["dataset_statistics"], config, 10_000, seed=123)
     want = reference(ckpt, inputs["features"], inputs["z"])
@@ -111,7 +116,7 @@ def test_batch_dimension_is_dynamic(trained):
 
 
 def test_initializers_have_the_documented_names(trained):
-    ckpt = train_lib.load_checkpoint(trained["checkpoint"])
+    ckpt = checkpoint_lib.load_checkpoint(trained["checkpoint"])
     named = model_lib.named_arrays(ckpt.params)
     for file, nets, extra in (
         ("features.onnx", ("feature_net", "absorption_net"), ("features.mean", "features.std")),
@@ -133,8 +138,8 @@ def test_initializers_have_the_documented_names(trained):
 
 def test_metadata_round_trip(trained):
     models = trained["models"]
-    meta, params, stats = export_lib.load_exported(models)
-    ckpt = train_lib.load_checkpoint(trained["checkpoint"])
+    meta, params, stats = folder_lib.load_exported(models)
+    ckpt = checkpoint_lib.load_checkpoint(trained["checkpoint"])
     # Parameters rebuilt from the ONNX initializers by the names in model.json are the checkpoint's.
     for net in ("feature_net", "absorption_net", "decoder"):
         for a, b in zip(params[net], ckpt.params[net], strict=True):
@@ -174,10 +179,10 @@ def test_metadata_round_trip(trained):
 def test_energy_objective_exports_strict_json(trained, tmp_path):
     # Terms the energy objective does not compute (exit MSE) are null, not NaN: model.json stays JSON.
     out = tmp_path / "run"
-    train_lib.train(
-        train_lib.TrainOptions(
+    loop_lib.train(
+        loop_lib.TrainOptions(
             data=trained["data"], out=out, steps=20, batch=8, batch_unit="config", val_every=10,
-            progress=False, objective=train_lib.Objective("energy", 4),
+            progress=False, objective=losses_lib.Objective("energy", 4),
         )
     )  # fmt: skip
     export_lib.export(out / "checkpoint.npz", tmp_path / "models")
@@ -199,7 +204,7 @@ def test_parity_npz_reproduces(trained):
     meta = json.loads((models / "model.json").read_text())
     assert {k: list(v.shape) for k, v in parity.items()} == meta["parity"]["arrays"]
     assert all(v.dtype == np.float32 for v in parity.values())
-    ckpt = train_lib.load_checkpoint(trained["checkpoint"])
+    ckpt = checkpoint_lib.load_checkpoint(trained["checkpoint"])
     want = reference(ckpt, parity["features"], parity["z"])
     for k in ("latent", "absorption", "exit"):
         np.testing.assert_allclose(parity[k], want[k], rtol=0, atol=1e-6)
@@ -240,10 +245,10 @@ def test_mismatched_layer_shape_is_refused(model_copy):
         lambda m: m["networks"]["decoder"]["layers"][0].update(weight_shape=[67, 64]),
     )
     with pytest.raises(
-        export_lib.ModelMismatchError,
+        folder_lib.ModelMismatchError,
         match=r"decoder\.onnx: initializer decoder\.0\.weight is float32 \[68, 64\]; model\.json says float32 \[67, 64\]",
     ):
-        export_lib.read_metadata(model_copy)
+        folder_lib.read_metadata(model_copy)
 
 
 def test_missing_initializer_is_refused(model_copy):
@@ -254,36 +259,36 @@ def test_missing_initializer_is_refused(model_copy):
             init.name = "renamed"
     onnx.save(proto, str(path))
     with pytest.raises(
-        export_lib.ModelMismatchError,
+        folder_lib.ModelMismatchError,
         match=r"features\.onnx: no initializer absorption_net\.1\.bias",
     ):
-        export_lib.read_metadata(model_copy)
+        folder_lib.read_metadata(model_copy)
 
 
 def test_mismatched_io_names_and_standardization_are_refused(model_copy):
     meta_path = model_copy / "model.json"
     original = meta_path.read_text()
     edit_json(meta_path, lambda m: m["graphs"]["decoder"]["outputs"][0].update(name="position"))
-    with pytest.raises(export_lib.ModelMismatchError, match=r"decoder\.onnx: graph outputs"):
-        export_lib.read_metadata(model_copy)
+    with pytest.raises(folder_lib.ModelMismatchError, match=r"decoder\.onnx: graph outputs"):
+        folder_lib.read_metadata(model_copy)
     meta_path.write_text(original)
     edit_json(meta_path, lambda m: m["standardization"]["features"]["mean"].__setitem__(3, 123.0))
     with pytest.raises(
-        export_lib.ModelMismatchError,
+        folder_lib.ModelMismatchError,
         match=r"features\.mean differs from standardization\.features\.mean",
     ):
-        export_lib.read_metadata(model_copy)
+        folder_lib.read_metadata(model_copy)
     meta_path.write_text(original)
     edit_json(meta_path, lambda m: m.update(version=99))
-    with pytest.raises(export_lib.ModelMismatchError, match="version 99"):
-        export_lib.read_metadata(model_copy)
+    with pytest.raises(folder_lib.ModelMismatchError, match="version 99"):
+        folder_lib.read_metadata(model_copy)
 
 
 def test_a_model_that_fails_verification_is_not_written(trained, tmp_path, monkeypatch):
     out = tmp_path / "models"
     shutil.copytree(trained["models"], out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    convert = export_lib.convert
+    convert = graphs_lib.convert
 
     def broken_convert(graph, arrays, config):
         proto = convert(graph, arrays, config)
@@ -295,7 +300,7 @@ def test_a_model_that_fails_verification_is_not_written(trained, tmp_path, monke
         return proto
 
     monkeypatch.setattr(export_lib, "convert", broken_convert)
-    with pytest.raises(export_lib.ExportError, match=r"onnxruntime and JAX disagree.*exit"):
+    with pytest.raises(graphs_lib.ExportError, match=r"onnxruntime and JAX disagree.*exit"):
         export_lib.export(trained["checkpoint"], out)
     assert {
         p.name: p.read_bytes() for p in out.iterdir()
@@ -316,7 +321,7 @@ def test_surface_steps_override(trained, tmp_path):
         two = model_lib.project_to_surface(coefficients, f["exit"], 2)
         assert np.abs(f["surface_exit"] - two).max() > 1e-4
     refused = tmp_path / "refused"
-    with pytest.raises(export_lib.ExportError, match="outside 0..16"):
+    with pytest.raises(graphs_lib.ExportError, match="outside 0..16"):
         export_lib.export(trained["checkpoint"], refused, model_lib.MAX_SURFACE_STEPS + 1)
     assert not (refused / "model.json").exists()
 
@@ -343,12 +348,12 @@ def test_cli_exports(trained, tmp_path, capsys):
 
 def test_a_run_with_a_moving_average_exports_the_average(trained, tmp_path):
     opts = dict(steps=3, batch=64, ema=0.5, model=model_lib.ModelConfig(surface_steps=2), progress=False)
-    train_lib.train(train_lib.TrainOptions(data=trained["data"], out=tmp_path / "run", **opts))
-    ckpt = train_lib.load_checkpoint(tmp_path / "run" / "checkpoint.npz")
+    loop_lib.train(loop_lib.TrainOptions(data=trained["data"], out=tmp_path / "run", **opts))
+    ckpt = checkpoint_lib.load_checkpoint(tmp_path / "run" / "checkpoint.npz")
     export_lib.export(tmp_path / "run" / "checkpoint.npz", tmp_path / "models")
-    meta, params, _ = export_lib.load_exported(tmp_path / "models")
+    meta, params, _ = folder_lib.load_exported(tmp_path / "models")
     assert meta["training"]["ema"] == 0.5
-    nets = [net for graph in export_lib.GRAPH_NETS.values() for net in graph]
+    nets = [net for graph in folder_lib.GRAPH_NETS.values() for net in graph]
     exported, average, last = (
         [np.asarray(x) for net in nets for x in jax.tree_util.tree_leaves(p[net])] for p in (params, ckpt.ema, ckpt.params)
     )
@@ -360,20 +365,20 @@ def test_a_run_with_a_moving_average_exports_the_average(trained, tmp_path):
 def test_a_run_starts_from_an_exported_model(trained, tmp_path):
     # The ONNX initializers are the parameters: a run --init from the model folder starts
     # where the checkpoint ended (the encoder, which is not exported, starts fresh).
-    tiny = train_lib.Schedule(lr=1e-12)
+    tiny = step_lib.Schedule(lr=1e-12)
     opts = dict(steps=1, batch=64, schedule=tiny, model=model_lib.ModelConfig(surface_steps=2), progress=False)
-    state, _ = train_lib.train(
-        train_lib.TrainOptions(data=trained["data"], out=tmp_path / "run", init=trained["models"], **opts)
+    state, _ = loop_lib.train(
+        loop_lib.TrainOptions(data=trained["data"], out=tmp_path / "run", init=trained["models"], **opts)
     )
-    ckpt = train_lib.load_checkpoint(trained["checkpoint"])
+    ckpt = checkpoint_lib.load_checkpoint(trained["checkpoint"])
     for net in ("feature_net", "absorption_net", "decoder"):
         for a, b in zip(jax.tree_util.tree_leaves(ckpt.params[net]), jax.tree_util.tree_leaves(state.params[net]), strict=True):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
-    run = train_lib.load_checkpoint(tmp_path / "run" / "checkpoint.npz").meta["run"]
+    run = checkpoint_lib.load_checkpoint(tmp_path / "run" / "checkpoint.npz").meta["run"]
     assert run["init"]["step"] == ckpt.step == 60
     other = synthetic.write_dataset(tmp_path / "other", synthetic.SyntheticSpec(shards=2, configs_per_shard=64, seed=1))
     with pytest.raises(ValueError, match="other data"):
-        train_lib.train(train_lib.TrainOptions(data=other, out=tmp_path / "other-run", init=trained["models"], **opts))
+        loop_lib.train(loop_lib.TrainOptions(data=other, out=tmp_path / "other-run", init=trained["models"], **opts))
     wide = dict(opts, model=model_lib.ModelConfig(feature_widths=(64, 64, 32)))
     with pytest.raises(ValueError, match="other networks"):
-        train_lib.train(train_lib.TrainOptions(data=trained["data"], out=tmp_path / "wide", init=trained["models"], **wide))
+        loop_lib.train(loop_lib.TrainOptions(data=trained["data"], out=tmp_path / "wide", init=trained["models"], **wide))

@@ -18,10 +18,12 @@ sys.path.insert(0, str(REPO / "bench"))
 
 from jax_train import data as data_lib  # noqa: E402
 from jax_train import export as export_lib  # noqa: E402
+from jax_train import loop as loop_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
+from jax_train import model_folder as folder_lib  # noqa: E402
 from jax_train import scale as scale_lib  # noqa: E402
 from jax_train import synthetic  # noqa: E402
-from jax_train import train as train_lib  # noqa: E402
+from jax_train import warm_start  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", str(REPO / "target" / "jax-compilation-cache"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -38,8 +40,8 @@ def scaled(tmp_path_factory):
     exported, and the same model with a scale net installed."""
     root = tmp_path_factory.mktemp("scale")
     data = synthetic.write_dataset(root / "data", SPEC)
-    train_lib.train(
-        train_lib.TrainOptions(
+    loop_lib.train(
+        loop_lib.TrainOptions(
             data=data, out=root / "run", steps=40, batch=64, val_every=40, progress=False,
             model=model_lib.ModelConfig(surface_steps=2),
         )  # fmt: skip
@@ -104,13 +106,13 @@ def test_install_writes_a_graph_that_onnxruntime_and_jax_agree_on(scaled):
     assert (models / scale_lib.SCALE_FILE).is_file()
     assert meta["graphs"]["scale"]["outputs"] == [{"name": "log_scale", "shape": ["B", 1], "dtype": "float32"}]
     assert meta["scale"]["onnxruntime_max_abs_diff"] <= 1e-5
-    assert export_lib.read_metadata(models)["scale"]["weight"] == scaled["numbers"]["weight"]
-    parity = np.load(models / export_lib.PARITY_FILE)
+    assert folder_lib.read_metadata(models)["scale"]["weight"] == scaled["numbers"]["weight"]
+    parity = np.load(models / folder_lib.PARITY_FILE)
     session = ort.InferenceSession(str(models / scale_lib.SCALE_FILE), providers=["CPUExecutionProvider"])
     (have,) = session.run(["log_scale"], {"features": parity["features"], "latent": parity["latent"]})
     np.testing.assert_allclose(have, parity["log_scale"], atol=1e-5)
     # The VAE's graphs are the plain export's, byte for byte.
-    for name in (export_lib.FEATURES_FILE, export_lib.DECODER_FILE):
+    for name in (folder_lib.FEATURES_FILE, folder_lib.DECODER_FILE):
         assert (models / name).read_bytes() == (scaled["plain"] / name).read_bytes()
     # The weight is folded into the exported last layer.
     folded = scaled["arrays"][f"{scale_lib.NET}.2.bias"]
@@ -119,12 +121,12 @@ def test_install_writes_a_graph_that_onnxruntime_and_jax_agree_on(scaled):
     # Far outside the training features the net extrapolates; the graph clips it.
     far = (parity["features"] * 100).astype(np.float32)
     (latent,) = ort.InferenceSession(
-        str(models / export_lib.FEATURES_FILE), providers=["CPUExecutionProvider"]
+        str(models / folder_lib.FEATURES_FILE), providers=["CPUExecutionProvider"]
     ).run(["latent"], {"features": far})
     (clipped,) = session.run(["log_scale"], {"features": far, "latent": latent})
     assert np.abs(clipped).max() == pytest.approx(BOUND) and meta["scale"]["bound"] == BOUND
     # The round trip rebuilds the scale net from the initializers.
-    _, params, _ = export_lib.load_exported(models)
+    _, params, _ = folder_lib.load_exported(models)
     assert len(params[scale_lib.NET]) == 3
 
 
@@ -159,8 +161,8 @@ def test_a_scale_graph_without_its_file_is_refused(scaled, tmp_path):
     models = tmp_path / "models"
     shutil.copytree(scaled["models"], models)
     (models / scale_lib.SCALE_FILE).unlink()
-    with pytest.raises(export_lib.ModelMismatchError, match="scale.onnx"):
-        export_lib.read_metadata(models)
+    with pytest.raises(folder_lib.ModelMismatchError, match="scale.onnx"):
+        folder_lib.read_metadata(models)
 
 
 def test_a_new_export_drops_the_old_models_scale_net(scaled, tmp_path):
@@ -168,7 +170,7 @@ def test_a_new_export_drops_the_old_models_scale_net(scaled, tmp_path):
     shutil.copytree(scaled["models"], models)
     export_lib.export(scaled["root"] / "run" / "checkpoint.npz", models)
     assert not (models / scale_lib.SCALE_FILE).exists()
-    assert "scale" not in json.loads((models / export_lib.METADATA_FILE).read_text())["graphs"]
+    assert "scale" not in json.loads((models / folder_lib.METADATA_FILE).read_text())["graphs"]
 
 
 def test_metadata_without_the_whole_scale_entry_or_with_a_bad_or_other_bound_is_refused(scaled, tmp_path):
@@ -180,15 +182,15 @@ def test_metadata_without_the_whole_scale_entry_or_with_a_bad_or_other_bound_is_
     ):
         models = tmp_path / name
         shutil.copytree(scaled["models"], models)
-        meta = json.loads((models / export_lib.METADATA_FILE).read_text())
+        meta = json.loads((models / folder_lib.METADATA_FILE).read_text())
         edit(meta)
-        (models / export_lib.METADATA_FILE).write_text(json.dumps(meta))
-        with pytest.raises(export_lib.ModelMismatchError, match=match):
-            export_lib.read_metadata(models)
+        (models / folder_lib.METADATA_FILE).write_text(json.dumps(meta))
+        with pytest.raises(folder_lib.ModelMismatchError, match=match):
+            folder_lib.read_metadata(models)
 
 
 def test_a_run_started_from_a_model_with_a_scale_net_takes_the_vae_only(scaled):
-    meta = json.loads((scaled["models"] / export_lib.METADATA_FILE).read_text())
+    meta = json.loads((scaled["models"] / folder_lib.METADATA_FILE).read_text())
     config = model_lib.ModelConfig.from_json(meta["model"])
-    params, _ = train_lib.init_source(scaled["models"], config, meta["training"]["manifest_sha256"], seed=0)
+    params, _ = warm_start.init_source(scaled["models"], config, meta["training"]["manifest_sha256"], seed=0)
     assert set(params) == set(model_lib.NET_NAMES)

@@ -20,8 +20,12 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
+from jax_train import checkpoint as checkpoint_lib  # noqa: E402
 from jax_train import data as data_lib  # noqa: E402
+from jax_train import loop as loop_lib  # noqa: E402
+from jax_train import losses as losses_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
+from jax_train import step as step_lib  # noqa: E402
 from jax_train import synthetic  # noqa: E402
 from jax_train import train as train_lib  # noqa: E402
 
@@ -50,14 +54,14 @@ def small(tmp_path_factory):
     )
 
 
-def options(data: Path, out: Path, steps: int, **kw) -> train_lib.TrainOptions:
+def options(data: Path, out: Path, steps: int, **kw) -> loop_lib.TrainOptions:
     kw.setdefault("progress", False)
-    return train_lib.TrainOptions(data=data, out=out, steps=steps, **kw)
+    return loop_lib.TrainOptions(data=data, out=out, steps=steps, **kw)
 
 
 def test_learns_the_known_answer(sphere, tmp_path):
     spec, root = sphere
-    state, history = train_lib.train(
+    state, history = loop_lib.train(
         options(root, tmp_path / "run", 1000, batch=256, val_every=1000)
     )
     val = [r for r in history if r["split"] == "validation"]
@@ -68,7 +72,7 @@ def test_learns_the_known_answer(sphere, tmp_path):
     ds = data_lib.load_dataset(root)
     s, v = ds.standardization, ds.validation  # held-out configs
     latent = model_lib.feature_net(
-        state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
+        state.params, losses_lib.standardize(v.features, s.feature_mean, s.feature_std)
     )
     absorption = np.asarray(model_lib.absorption_net(state.params, latent))[:, 0]
     error = np.abs(absorption - synthetic.true_absorption(v.features, spec))
@@ -81,7 +85,7 @@ def test_learns_the_known_answer(sphere, tmp_path):
     assert abs(np.median(radius) - spec.radius) < 0.15 * spec.radius, np.median(radius)
     assert np.linalg.norm(exits.mean(0)) < 0.25 * spec.radius
     # Reconstructions through the encoder's mean are much tighter.
-    exits_std = train_lib.standardize(v.exits, s.exit_mean, s.exit_std)
+    exits_std = losses_lib.standardize(v.exits, s.exit_mean, s.exit_std)
     mean, _ = model_lib.encoder(state.params, exits_std, latent)
     recon = np.asarray(model_lib.decoder(state.params, latent, mean)) * s.exit_std + s.exit_mean
     assert np.median(np.linalg.norm(recon - v.exits, axis=1)) < 0.1 * spec.radius
@@ -92,9 +96,9 @@ def sphere_score_floor(ds: data_lib.Dataset, spec: synthetic.SyntheticSpec) -> f
     s, v = ds.standardization, ds.validation
     true = np.random.default_rng(0).standard_normal((v.size, 8, 3))
     true *= spec.radius / np.linalg.norm(true, axis=-1, keepdims=True)
-    return float(np.mean(train_lib.energy_score(
+    return float(np.mean(losses_lib.energy_score(
         jnp.asarray((true - s.exit_mean) / s.exit_std, jnp.float32),
-        train_lib.standardize(jnp.asarray(v.exits), s.exit_mean, s.exit_std),
+        losses_lib.standardize(jnp.asarray(v.exits), s.exit_mean, s.exit_std),
     )))  # fmt: skip
 
 
@@ -106,8 +110,8 @@ def test_energy_objective_samples_the_known_answer(tmp_path, unit, configs_per_s
     # sees 16 times the exits per draw, and 1024 configs would be memorised in these steps.
     spec = synthetic.SyntheticSpec(shards=2, configs_per_shard=configs_per_shard, exits_per_config=16, radius=2.0)
     root = synthetic.write_dataset(tmp_path / "data", spec)
-    objective = train_lib.Objective("energy", samples=8)
-    state, history = train_lib.train(
+    objective = losses_lib.Objective("energy", samples=8)
+    state, history = loop_lib.train(
         options(root, tmp_path / "run", 2000, batch=batch, batch_unit=unit, val_every=1000, objective=objective)
     )
     ds = data_lib.load_dataset(root)
@@ -119,7 +123,7 @@ def test_energy_objective_samples_the_known_answer(tmp_path, unit, configs_per_s
     assert val[-1]["energy_score"] < floor + 0.03, (val[-1]["energy_score"], floor)
 
     latent = model_lib.feature_net(
-        state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
+        state.params, losses_lib.standardize(v.features, s.feature_mean, s.feature_std)
     )
     z = jax.random.normal(jax.random.key(5), (v.size, 4))
     exits = np.asarray(model_lib.decoder(state.params, latent, z)) * s.exit_std + s.exit_mean
@@ -138,15 +142,15 @@ def test_surface_steps_land_samples_on_the_polynomial(tmp_path):
         shards=2, configs_per_shard=256, exits_per_config=16, radius=2.0, sphere_polynomial=True
     )
     root = synthetic.write_dataset(tmp_path / "data", spec)
-    objective = train_lib.Objective("energy", samples=8)
+    objective = losses_lib.Objective("energy", samples=8)
     stepped = model_lib.ModelConfig(surface_steps=2)
-    state, history = train_lib.train(
+    state, history = loop_lib.train(
         options(root, tmp_path / "run", 800, batch=256, val_every=800, objective=objective, model=stepped)
     )
     ds = data_lib.load_dataset(root)
     s, v = ds.standardization, ds.validation
     latent = model_lib.feature_net(
-        state.params, train_lib.standardize(v.features, s.feature_mean, s.feature_std)
+        state.params, losses_lib.standardize(v.features, s.feature_mean, s.feature_std)
     )
     z = jax.random.normal(jax.random.key(5), (v.size, 4))
     decoded = np.asarray(model_lib.decoder(state.params, latent, z)) * s.exit_std + s.exit_mean
@@ -159,7 +163,7 @@ def test_surface_steps_land_samples_on_the_polynomial(tmp_path):
     assert rows[-1]["energy_score"] < rows[0]["energy_score"]
 
 
-def _leaves(state: train_lib.TrainState) -> list[np.ndarray]:
+def _leaves(state: step_lib.TrainState) -> list[np.ndarray]:
     trees = (state.params, state.opt_state, state.ema)
     return [np.asarray(x) for x in jax.tree_util.tree_leaves(trees)] + [np.asarray(jax.random.key_data(state.key))]
 
@@ -172,10 +176,10 @@ def test_resume_is_bit_for_bit(small, tmp_path, unit, ema, mirror):
     # 8 exits): the break at step 13 is mid-epoch.
     common = dict(batch=64, val_every=10, log_every=5, checkpoint_minutes=60.0, ema=ema, mirror=mirror)
     if unit == "config":
-        common.update(batch=5, batch_unit=unit, objective=train_lib.Objective("energy", 4))
-    whole, whole_history = train_lib.train(options(small, tmp_path / "whole", 40, **common))
-    train_lib.train(options(small, tmp_path / "split", 13, **common))
-    resumed, resumed_history = train_lib.train(
+        common.update(batch=5, batch_unit=unit, objective=losses_lib.Objective("energy", 4))
+    whole, whole_history = loop_lib.train(options(small, tmp_path / "whole", 40, **common))
+    loop_lib.train(options(small, tmp_path / "split", 13, **common))
+    resumed, resumed_history = loop_lib.train(
         options(small, tmp_path / "split", 40, resume=True, **common)
     )
     assert resumed.step == whole.step == 40
@@ -187,8 +191,8 @@ def test_resume_is_bit_for_bit(small, tmp_path, unit, ema, mirror):
     ]  # noqa: E731
     assert pick(resumed_history) == pick(whole_history)
     # The checkpoint holds the final state exactly.
-    ckpt = train_lib.load_checkpoint(tmp_path / "split" / "checkpoint.npz")
-    restored = train_lib.restore_state(ckpt, train_lib.make_optimizer(train_lib.Schedule()))
+    ckpt = checkpoint_lib.load_checkpoint(tmp_path / "split" / "checkpoint.npz")
+    restored = checkpoint_lib.restore_state(ckpt, step_lib.make_optimizer(step_lib.Schedule()))
     for a, b in zip(_leaves(whole), _leaves(restored), strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -204,7 +208,7 @@ def test_mirror_flips_whole_rows_and_nothing_else(unit):
         batch = data_lib.ConfigBatch(features, exits, np.full(256, 8, np.float32), absorption)
     else:
         batch = data_lib.Batch(features, exits, absorption)
-    out = train_lib.mirrored_rows(batch, jax.random.key(0))
+    out = step_lib.mirrored_rows(batch, jax.random.key(0))
     f, x = np.asarray(out.features), np.asarray(out.exits).reshape(256, -1, 3)
     flipped = ~np.isclose(f[:, 5], features[:, 5])  # c6, the xy coefficient
     # About half the rows, each either untouched or mirrored whole: the odd powers of y
@@ -219,7 +223,7 @@ def test_mirror_flips_whole_rows_and_nothing_else(unit):
     np.testing.assert_array_equal(x, want_x)
     np.testing.assert_array_equal(np.asarray(out.absorption), absorption)
     # The same key mirrors the same rows: applied twice, the batch comes back.
-    again = train_lib.mirrored_rows(out, jax.random.key(0))
+    again = step_lib.mirrored_rows(out, jax.random.key(0))
     np.testing.assert_array_equal(np.asarray(again.features), features)
     np.testing.assert_array_equal(np.asarray(again.exits), exits)
 
@@ -229,7 +233,7 @@ def test_ema_is_the_moving_average_and_what_the_run_produces(small, tmp_path):
     decay = 0.5
     iterates = [model_lib.init_params(0, model_lib.ModelConfig())]
     for steps in (1, 2, 3):
-        state, _ = train_lib.train(options(small, tmp_path / f"s{steps}", steps, batch=64, ema=decay))
+        state, _ = loop_lib.train(options(small, tmp_path / f"s{steps}", steps, batch=64, ema=decay))
         iterates.append(state.params)
     # ema_3 = d^3 p0 + d^2 (1 - d) p1 + d (1 - d) p2 + (1 - d) p3
     shares = [decay**3, decay**2 * (1 - decay), decay * (1 - decay), 1 - decay]
@@ -238,16 +242,16 @@ def test_ema_is_the_moving_average_and_what_the_run_produces(small, tmp_path):
         np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-7)
     assert state.model_params is state.ema
     # The checkpoint keeps both; evaluation, export and --init read the average.
-    ckpt = train_lib.load_checkpoint(tmp_path / "s3" / "checkpoint.npz")
+    ckpt = checkpoint_lib.load_checkpoint(tmp_path / "s3" / "checkpoint.npz")
     assert ckpt.meta["run"]["ema"] == decay
-    assert train_lib.params_sha256(ckpt.params) == train_lib.params_sha256(state.params)
-    assert train_lib.params_sha256(ckpt.model_params) == train_lib.params_sha256(state.ema)
-    train_lib.train(options(small, tmp_path / "next", 1, batch=64, init=tmp_path / "s3" / "checkpoint.npz"))
-    init = train_lib.load_checkpoint(tmp_path / "next" / "checkpoint.npz").meta["run"]["init"]
-    assert init["params_sha256"] == train_lib.params_sha256(state.ema)
+    assert checkpoint_lib.params_sha256(ckpt.params) == checkpoint_lib.params_sha256(state.params)
+    assert checkpoint_lib.params_sha256(ckpt.model_params) == checkpoint_lib.params_sha256(state.ema)
+    loop_lib.train(options(small, tmp_path / "next", 1, batch=64, init=tmp_path / "s3" / "checkpoint.npz"))
+    init = checkpoint_lib.load_checkpoint(tmp_path / "next" / "checkpoint.npz").meta["run"]["init"]
+    assert init["params_sha256"] == checkpoint_lib.params_sha256(state.ema)
     # A run without the average cannot resume with one, and the flag is range-checked.
     with pytest.raises(ValueError, match=r"ema: checkpoint 0\.5, now None"):
-        train_lib.train(options(small, tmp_path / "s3", 4, batch=64, resume=True))
+        loop_lib.train(options(small, tmp_path / "s3", 4, batch=64, resume=True))
     for bad in ("0", "1", "1.5"):
         with pytest.raises(SystemExit):
             train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--ema", bad])
@@ -255,7 +259,7 @@ def test_ema_is_the_moving_average_and_what_the_run_produces(small, tmp_path):
 
 def test_outputs_are_written_atomically(small, tmp_path):
     out = tmp_path / "run"
-    _, history = train_lib.train(options(small, out, 30, batch=64, val_every=10, log_every=10))
+    _, history = loop_lib.train(options(small, out, 30, batch=64, val_every=10, log_every=10))
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz", "log.csv", "loss.png"]
     rows = list(csv.DictReader((out / "log.csv").open()))
     assert [(int(r["step"]), r["split"]) for r in rows] == [
@@ -267,30 +271,30 @@ def test_outputs_are_written_atomically(small, tmp_path):
 
 def test_resume_refuses_other_settings_and_overwrites(small, tmp_path):
     out = tmp_path / "run"
-    train_lib.train(options(small, out, 5, batch=64))
+    loop_lib.train(options(small, out, 5, batch=64))
     with pytest.raises(ValueError, match="pass --resume"):
-        train_lib.train(options(small, out, 10, batch=64))
+        loop_lib.train(options(small, out, 10, batch=64))
     with pytest.raises(ValueError, match=r"batch: checkpoint 64, now 32"):
-        train_lib.train(options(small, out, 10, batch=32, resume=True))
+        loop_lib.train(options(small, out, 10, batch=32, resume=True))
     with pytest.raises(ValueError, match=r"schedule\.lr: checkpoint 0\.001, now 0\.002"):
-        train_lib.train(
-            options(small, out, 10, batch=64, resume=True, schedule=train_lib.Schedule(lr=2e-3))
+        loop_lib.train(
+            options(small, out, 10, batch=64, resume=True, schedule=step_lib.Schedule(lr=2e-3))
         )
 
 
 def test_loss_options_from_the_command_line(small, tmp_path):
     opts = train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--exit-weight", "1000"])
-    assert opts.weights == train_lib.LossWeights(kl=1.0, exit=1000.0, absorption=5000.0)
+    assert opts.weights == losses_lib.LossWeights(kl=1.0, exit=1000.0, absorption=5000.0)
     for flag, bad in (("--exit-weight", "0"), ("--lr", "nan"), ("--lr", "-1"), ("--lr", "inf")):
         with pytest.raises(SystemExit):
             train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", flag, bad])
     out = tmp_path / "run"
-    train_lib.train(options(small, out, 2, batch=64))
+    loop_lib.train(options(small, out, 2, batch=64))
     with pytest.raises(ValueError, match=r"weights\.exit: checkpoint 100\.0, now 1000\.0"):
-        train_lib.train(options(small, out, 4, batch=64, resume=True, weights=opts.weights))
+        loop_lib.train(options(small, out, 4, batch=64, resume=True, weights=opts.weights))
     energy_args = lambda: ["--data", "d", "--out", "o", "--steps", "1", "--objective", "energy"]  # noqa: E731
     energy = train_lib.parse_args([*energy_args(), "--exit-samples", "4"])
-    assert energy.objective == train_lib.Objective("energy", 4)
+    assert energy.objective == losses_lib.Objective("energy", 4)
     assert train_lib.parse_args([*energy_args(), "--batch-unit", "config"]).batch_unit == "config"
     with pytest.raises(SystemExit):  # the VAE scores one exit at a time
         train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--batch-unit", "config"])
@@ -307,32 +311,32 @@ def test_loss_options_from_the_command_line(small, tmp_path):
         with pytest.raises(SystemExit):
             train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", *bad])
     with pytest.raises(ValueError, match=r"objective\.kind: checkpoint 'vae', now 'energy'"):
-        train_lib.train(options(small, out, 4, batch=64, resume=True, objective=energy.objective))
+        loop_lib.train(options(small, out, 4, batch=64, resume=True, objective=energy.objective))
 
 
 def test_init_starts_a_new_run_from_another_runs_parameters(small, sphere, tmp_path):
     source = tmp_path / "source"
-    first, _ = train_lib.train(options(small, source, 10, batch=64))
+    first, _ = loop_lib.train(options(small, source, 10, batch=64))
     path = source / "checkpoint.npz"
-    tiny = train_lib.Schedule(lr=1e-12)  # one Adam step moves each parameter by ~1e-12
-    second, _ = train_lib.train(options(small, tmp_path / "second", 1, batch=64, init=path, schedule=tiny))
+    tiny = step_lib.Schedule(lr=1e-12)  # one Adam step moves each parameter by ~1e-12
+    second, _ = loop_lib.train(options(small, tmp_path / "second", 1, batch=64, init=path, schedule=tiny))
     assert second.step == 1
     for a, b in zip(jax.tree_util.tree_leaves(first.params), jax.tree_util.tree_leaves(second.params), strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
-    ckpt = train_lib.load_checkpoint(tmp_path / "second" / "checkpoint.npz")
-    assert ckpt.meta["run"]["init"] == {"step": 10, "params_sha256": train_lib.params_sha256(first.params)}
+    ckpt = checkpoint_lib.load_checkpoint(tmp_path / "second" / "checkpoint.npz")
+    assert ckpt.meta["run"]["init"] == {"step": 10, "params_sha256": checkpoint_lib.params_sha256(first.params)}
     counts = [int(x) for x in jax.tree_util.tree_leaves(second.opt_state) if np.ndim(x) == 0]
     assert counts and set(counts) == {1}  # fresh step counts (Adam, schedule), not the source's 10
     # Resuming needs the same --init; a source with other networks or data is refused.
     with pytest.raises(ValueError, match=r"init: checkpoint \{'step': 10"):
-        train_lib.train(options(small, tmp_path / "second", 2, batch=64, schedule=tiny, resume=True))
+        loop_lib.train(options(small, tmp_path / "second", 2, batch=64, schedule=tiny, resume=True))
     narrow = model_lib.ModelConfig(decoder_widths=(32, 32, 32))
     with pytest.raises(ValueError, match="other networks"):
-        train_lib.train(options(small, tmp_path / "narrow", 1, batch=64, init=path, model=narrow))
+        loop_lib.train(options(small, tmp_path / "narrow", 1, batch=64, init=path, model=narrow))
     with pytest.raises(ValueError, match="other data"):
-        train_lib.train(options(sphere[1], tmp_path / "other", 1, batch=64, init=path))
+        loop_lib.train(options(sphere[1], tmp_path / "other", 1, batch=64, init=path))
     # --init-other-data admits it, re-standardised: the same raw map to ~1e-5.
-    folded, _ = train_lib.train(
+    folded, _ = loop_lib.train(
         options(sphere[1], tmp_path / "other", 1, batch=64, init=path, init_other_data=True, schedule=tiny)
     )
     old_stats = data_lib.load_dataset(small).standardization
@@ -343,24 +347,24 @@ def test_init_starts_a_new_run_from_another_runs_parameters(small, sphere, tmp_p
     z = jnp.asarray(rng.normal(size=(256, 4)), jnp.float32)
 
     def raw_map(params, stats):
-        latent = model_lib.feature_net(params, train_lib.standardize(raw, stats.feature_mean, stats.feature_std))
+        latent = model_lib.feature_net(params, losses_lib.standardize(raw, stats.feature_mean, stats.feature_std))
         exits = model_lib.decoder(params, latent, z) * stats.exit_std + stats.exit_mean
         return latent, model_lib.absorption_net(params, latent), exits
 
     for a, b in zip(raw_map(first.params, old_stats), raw_map(folded.params, new_stats), strict=True):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=0, atol=2e-5)
-    init = train_lib.load_checkpoint(tmp_path / "other" / "checkpoint.npz").meta["run"]["init"]
+    init = checkpoint_lib.load_checkpoint(tmp_path / "other" / "checkpoint.npz").meta["run"]["init"]
     assert init["manifest_sha256"] == data_lib.load_dataset(small).manifest_sha256
     # Surface steps have no parameters: a run with them starts from a run without.
     stepped = model_lib.ModelConfig(surface_steps=2)
-    state, _ = train_lib.train(options(small, tmp_path / "stepped", 1, batch=64, init=path, model=stepped, schedule=tiny))
+    state, _ = loop_lib.train(options(small, tmp_path / "stepped", 1, batch=64, init=path, model=stepped, schedule=tiny))
     assert state.step == 1
     assert train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1", "--init", "c.npz"]).init == Path("c.npz")
 
 
 def test_checkpoint_with_wrong_shapes_is_refused(small, tmp_path):
     out = tmp_path / "run"
-    train_lib.train(options(small, out, 2, batch=64))
+    loop_lib.train(options(small, out, 2, batch=64))
     path = out / "checkpoint.npz"
     with np.load(path) as f:
         arrays = {k: f[k] for k in f.files}
@@ -370,7 +374,7 @@ def test_checkpoint_with_wrong_shapes_is_refused(small, tmp_path):
         ValueError,
         match=r"decoder\.0\.weight has shape \(67, 64\); the model config expects \(68, 64\)",
     ):
-        train_lib.load_checkpoint(path)
+        checkpoint_lib.load_checkpoint(path)
 
 
 def test_cli_trains_on_gen_data_output_and_resumes(sss_bin, tmp_path):
@@ -424,4 +428,4 @@ def test_signals_checkpoint_and_exit(small, tmp_path, sig):
     assert proc.wait(timeout=180) == 130
     reader.join(timeout=10)
     assert "interrupted: checkpoint at step" in "".join(stderr)
-    assert train_lib.load_checkpoint(out / "checkpoint.npz").step > 0
+    assert checkpoint_lib.load_checkpoint(out / "checkpoint.npz").step > 0

@@ -14,8 +14,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from jax_train import data as data_lib  # noqa: E402
+from jax_train import losses as losses_lib  # noqa: E402
 from jax_train import model as model_lib  # noqa: E402
-from jax_train import train as train_lib  # noqa: E402
+from jax_train import step as step_lib  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -129,13 +130,13 @@ def test_kl_matches_the_closed_form_of_two_gaussians():
     rng = np.random.default_rng(0)
     mean = rng.normal(size=(16, 4))
     log_variance = rng.normal(scale=0.7, size=(16, 4))
-    got = np.asarray(train_lib.kl_divergence(jnp.asarray(mean), jnp.asarray(log_variance)))
+    got = np.asarray(losses_lib.kl_divergence(jnp.asarray(mean), jnp.asarray(log_variance)))
     # KL(N(m, S) || N(0, I)) = 1/2 (tr S + m^T m - k - log det S), S diagonal.
     for i in range(16):
         cov = np.diag(np.exp(log_variance[i]))
         want = 0.5 * (np.trace(cov) + mean[i] @ mean[i] - 4 - np.log(np.linalg.det(cov)))
         assert got[i] == pytest.approx(want, rel=1e-5)
-    assert np.asarray(train_lib.kl_divergence(jnp.zeros((3, 4)), jnp.zeros((3, 4)))).tolist() == [
+    assert np.asarray(losses_lib.kl_divergence(jnp.zeros((3, 4)), jnp.zeros((3, 4)))).tolist() == [
         0,
         0,
         0,
@@ -149,7 +150,7 @@ def test_kl_agrees_with_a_monte_carlo_estimate():
     log_q = -0.5 * np.sum(((z - mean) / std) ** 2 + log_variance + np.log(2 * np.pi), axis=1)
     log_p = -0.5 * np.sum(z**2 + np.log(2 * np.pi), axis=1)
     closed = float(
-        train_lib.kl_divergence(jnp.asarray(mean[None]), jnp.asarray(log_variance[None]))[0]
+        losses_lib.kl_divergence(jnp.asarray(mean[None]), jnp.asarray(log_variance[None]))[0]
     )
     assert np.mean(log_q - log_p) == pytest.approx(closed, abs=0.01)
 
@@ -168,7 +169,7 @@ def test_loss_is_kl_plus_weighted_mses(params):
         rng.uniform(size=32).astype(np.float32),
     )
     key = jax.random.key(3)
-    loss, m = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights())
+    loss, m = losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights())
     assert float(loss) == pytest.approx(
         float(m.kl + 100 * m.exit_mse + 5000 * m.absorption_mse), rel=1e-6
     )
@@ -177,22 +178,22 @@ def test_loss_is_kl_plus_weighted_mses(params):
     a = np.asarray(model_lib.absorption_net(params, latent))[:, 0]
     assert float(m.absorption_mse) == pytest.approx(np.mean((a - batch.absorption) ** 2), rel=1e-5)
     # Only the KL term with zero weights elsewhere.
-    only_kl, m2 = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(1.0, 0.0, 0.0))
+    only_kl, m2 = losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights(1.0, 0.0, 0.0))
     assert float(only_kl) == pytest.approx(float(m2.kl))
 
 
 def test_energy_score_is_the_direct_double_sum():
     rng = np.random.default_rng(2)
     samples, target = rng.normal(size=(5, 4, 3)), rng.normal(size=(5, 3))
-    got = np.asarray(train_lib.energy_score(jnp.asarray(samples), jnp.asarray(target)))
+    got = np.asarray(losses_lib.energy_score(jnp.asarray(samples), jnp.asarray(target)))
     for i in range(5):
         fit = np.mean([np.linalg.norm(x - target[i]) for x in samples[i]])
         pairs = [np.linalg.norm(a - b) for j, a in enumerate(samples[i]) for k, b in enumerate(samples[i]) if j != k]
         assert got[i] == pytest.approx(fit - 0.5 * np.mean(pairs), rel=1e-5)
     # Point masses on the target score zero, with a finite gradient.
     at = jnp.broadcast_to(jnp.asarray(target)[:, None, :], (5, 4, 3))
-    assert np.abs(np.asarray(train_lib.energy_score(at, jnp.asarray(target)))).max() < 1e-5
-    grad = jax.grad(lambda s: train_lib.energy_score(s, jnp.asarray(target)).sum())(at)
+    assert np.abs(np.asarray(losses_lib.energy_score(at, jnp.asarray(target)))).max() < 1e-5
+    grad = jax.grad(lambda s: losses_lib.energy_score(s, jnp.asarray(target)).sum())(at)
     assert np.isfinite(np.asarray(grad)).all()
 
 
@@ -205,7 +206,7 @@ def test_energy_score_is_proper_with_the_closed_form_minimum():
     scores = {}
     for name, scale, shift in (("true", 1.0, 0.0), ("wide", 1.3, 0.0), ("narrow", 0.7, 0.0), ("shifted", 1.0, 0.3)):
         samples = shift + scale * rng.standard_normal((rows, m, 3))
-        s = np.asarray(train_lib.energy_score(jnp.asarray(samples, jnp.float32), jnp.asarray(target, jnp.float32)))
+        s = np.asarray(losses_lib.energy_score(jnp.asarray(samples, jnp.float32), jnp.asarray(target, jnp.float32)))
         scores[name] = (s.mean(), s.std() / np.sqrt(rows))
     mean, se = scores["true"]
     assert abs(mean - 2 / np.sqrt(np.pi)) < 4 * se, (mean, se)
@@ -219,14 +220,14 @@ def test_config_energy_score_is_the_sum_of_the_exits_scores_with_shared_draws():
     count = np.array([4, 1, 3, 4, 2, 4], np.float32)
     targets[1, 1:] = 1e6  # padding rows past the count must not matter
     targets[4, 2:] = np.nan
-    got = np.asarray(train_lib.config_energy_score(jnp.asarray(samples), jnp.asarray(targets), jnp.asarray(count)))
+    got = np.asarray(losses_lib.config_energy_score(jnp.asarray(samples), jnp.asarray(targets), jnp.asarray(count)))
     for c in range(6):
         k = int(count[c])
-        per_exit = train_lib.energy_score(jnp.asarray(np.repeat(samples[c : c + 1], k, 0)), jnp.asarray(targets[c, :k]))
+        per_exit = losses_lib.energy_score(jnp.asarray(np.repeat(samples[c : c + 1], k, 0)), jnp.asarray(targets[c, :k]))
         assert got[c] == pytest.approx(float(np.sum(per_exit)), rel=1e-5)
     # One exit per config is the per-row score.
-    one = train_lib.config_energy_score(jnp.asarray(samples), jnp.asarray(targets[:, :1]), jnp.ones(6))
-    np.testing.assert_allclose(one, train_lib.energy_score(jnp.asarray(samples), jnp.asarray(targets[:, 0])), rtol=1e-6)
+    one = losses_lib.config_energy_score(jnp.asarray(samples), jnp.asarray(targets[:, :1]), jnp.ones(6))
+    np.testing.assert_allclose(one, losses_lib.energy_score(jnp.asarray(samples), jnp.asarray(targets[:, 0])), rtol=1e-6)
 
 
 def test_config_batch_loss_weights_every_exit_once(params):
@@ -242,19 +243,19 @@ def test_config_batch_loss_weights_every_exit_once(params):
     batch = data_lib.ConfigBatch(
         rng.normal(size=(4, 23)).astype(np.float32), exits, count, rng.uniform(size=4).astype(np.float32)
     )
-    objective, key = train_lib.Objective("energy", samples=4), jax.random.key(7)
-    loss, m = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(exit=10.0), objective, 2)
+    objective, key = losses_lib.Objective("energy", samples=4), jax.random.key(7)
+    loss, m = losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights(exit=10.0), objective, 2)
     latent = model_lib.feature_net(params, jnp.asarray(batch.features))
     absorption = np.asarray(model_lib.absorption_net(params, latent))[:, 0]
     rows = np.repeat(np.arange(4), count.astype(int))  # each config once per exit
     assert float(m.absorption_mse) == pytest.approx(np.mean((absorption[rows] - batch.absorption[rows]) ** 2), rel=1e-5)
     assert float(m.absorption_mae) == pytest.approx(np.mean(np.abs(absorption[rows] - batch.absorption[rows])), rel=1e-5)
-    draws = train_lib.prior_samples(params, latent, jnp.asarray(batch.features[:, :20]), key, 4, stats, 2)
-    per_exit = train_lib.energy_score(draws[rows], jnp.asarray(exits[rows, np.concatenate([np.arange(int(c)) for c in count])]))
+    draws = losses_lib.prior_samples(params, latent, jnp.asarray(batch.features[:, :20]), key, 4, stats, 2)
+    per_exit = losses_lib.energy_score(draws[rows], jnp.asarray(exits[rows, np.concatenate([np.arange(int(c)) for c in count])]))
     assert float(m.energy_score) == pytest.approx(float(np.mean(per_exit)), rel=1e-5)
     assert float(loss) == pytest.approx(float(10 * m.energy_score + 5000 * m.absorption_mse), rel=1e-6)
     with pytest.raises(ValueError, match="energy objective only"):
-        train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(), train_lib.Objective("vae"))
+        losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights(), losses_lib.Objective("vae"))
 
 
 def test_energy_loss_is_weighted_score_plus_absorption(params):
@@ -267,32 +268,32 @@ def test_energy_loss_is_weighted_score_plus_absorption(params):
         rng.normal(size=(32, 3)).astype(np.float32),
         rng.uniform(size=32).astype(np.float32),
     )
-    objective = train_lib.Objective("energy", samples=4)
+    objective = losses_lib.Objective("energy", samples=4)
     key = jax.random.key(3)
-    loss, m = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(exit=10.0), objective)
+    loss, m = losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights(exit=10.0), objective)
     assert float(loss) == pytest.approx(float(10 * m.energy_score + 5000 * m.absorption_mse), rel=1e-6)
     assert float(m.kl) == 0 and np.isnan(float(m.exit_mse))
     # The score is that of 4 prior draws through the decoder, as at render time.
     latent = model_lib.feature_net(params, jnp.asarray(batch.features))
     coefficients = jnp.asarray(batch.features[:, :20])
-    draws = train_lib.prior_samples(params, latent, coefficients, key, 4, stats, 0)
+    draws = losses_lib.prior_samples(params, latent, coefficients, key, 4, stats, 0)
     assert draws.shape == (32, 4, 3)
-    want = float(jnp.mean(train_lib.energy_score(draws, jnp.asarray(batch.exits))))
+    want = float(jnp.mean(losses_lib.energy_score(draws, jnp.asarray(batch.exits))))
     assert float(m.energy_score) == pytest.approx(want, rel=1e-6)
     # With surface steps the same draws are stepped in the raw frame, then scored.
-    _, stepped = train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(exit=10.0), objective, 2)
+    _, stepped = losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights(exit=10.0), objective, 2)
     raw = draws * stats.exit_std + stats.exit_mean
     moved = model_lib.project_to_surface(coefficients[:, None, :], raw, 2)
-    want = float(jnp.mean(train_lib.energy_score(train_lib.standardize(moved, stats.exit_mean, stats.exit_std),
+    want = float(jnp.mean(losses_lib.energy_score(losses_lib.standardize(moved, stats.exit_mean, stats.exit_std),
                                                  jnp.asarray(batch.exits))))  # fmt: skip
     assert float(stepped.energy_score) == pytest.approx(want, rel=1e-5)
     assert abs(float(stepped.energy_score) - float(m.energy_score)) > 1e-3
     with pytest.raises(ValueError, match="unknown objective 'flow'"):
-        train_lib.loss_fn(params, batch, key, stats, train_lib.LossWeights(), train_lib.Objective("flow"))
+        losses_lib.loss_fn(params, batch, key, stats, losses_lib.LossWeights(), losses_lib.Objective("flow"))
 
 
 def test_learning_rate_schedule_is_the_authors():
-    lr = train_lib.learning_rate_schedule(train_lib.Schedule(lr=2e-4))
+    lr = step_lib.learning_rate_schedule(step_lib.Schedule(lr=2e-4))
     assert float(lr(0)) == pytest.approx(2e-4)
     assert float(lr(99_999)) == pytest.approx(2e-4)
     assert float(lr(100_000)) == pytest.approx(1.6e-4)
@@ -303,7 +304,7 @@ def test_learning_rate_schedule_is_the_authors():
 
 
 def test_optimizer_is_clip_at_100_then_adam():
-    schedule = train_lib.Schedule(lr=1e-3)
+    schedule = step_lib.Schedule(lr=1e-3)
     params = {"w": jnp.zeros(4)}
     grads = [{"w": jnp.array([300.0, 400.0, 0.0, 0.0])}, {"w": jnp.array([0.6, -0.8, 0.1, 0.0])}]
 
@@ -314,7 +315,7 @@ def test_optimizer_is_clip_at_100_then_adam():
             out.append(np.asarray(u["w"]))
         return out
 
-    ours = run(train_lib.make_optimizer(schedule))
+    ours = run(step_lib.make_optimizer(schedule))
     reference = run(optax.chain(optax.clip_by_global_norm(100.0), optax.adam(1e-3)))
     unclipped = run(optax.adam(1e-3))
     for a, b in zip(ours, reference):
@@ -336,8 +337,8 @@ def test_train_step_is_pure_and_lowers_the_loss(params):
         rng.normal(size=(64, 3)).astype(np.float32),
         np.full(64, 0.3, np.float32),
     )
-    opt = train_lib.make_optimizer(train_lib.Schedule(lr=1e-3))
-    step = jax.jit(train_lib.make_train_step(opt, stats, train_lib.LossWeights()))
+    opt = step_lib.make_optimizer(step_lib.Schedule(lr=1e-3))
+    step = jax.jit(step_lib.make_train_step(opt, stats, losses_lib.LossWeights()))
     opt_state = opt.init(params)
     key = jax.random.key(0)
     p1, s1, m1 = step(params, opt_state, batch, key)
