@@ -166,6 +166,9 @@ def test_the_default_run_makes_data_trains_exports_and_says_how_to_render(sss_bi
     assert recipe["file"] == "jax_train/configs/default.toml" and recipe["stage"] == "default"
     assert recipe["settings"] == tomllib.loads(DEFAULT.read_text())["default"]
     assert meta["training"]["steps"] == 20 and meta["training"]["objective"]["kind"] == "energy"
+    # The Rust reader (rust/inference/model.rs) loads a model.json with the record.
+    subprocess.run([str(sss_bin), "bench-infer", "--model", str(model), "--seconds", "0.001", "--backend", "native"],
+                   check=True, capture_output=True)  # fmt: skip
     # A resumption without the config keeps the record.
     again = run_train("--data", str(tmp_path / "data"), "--out", str(run), "--export", str(model), "--steps", "30",
                       "--batch", "64", "--objective", "energy", "--val-every", "10", "--val-samples", "256",

@@ -170,6 +170,7 @@ def test_metadata_round_trip(trained):
     assert meta["training"]["steps"] == 60 and meta["training"]["validation"]["step"] == 60
     assert meta["training"]["objective"] == {"kind": "vae", "samples": 8}
     assert meta["training"]["batch_unit"] == "exit"
+    assert "recipe" not in meta["training"] and "recipe" not in ckpt.meta  # no --config: nothing recorded
     validation = meta["training"]["validation"]
     assert validation["exit_mse"] > 0 and validation["energy_score"] > 0  # VAE validation scores samples too
     for name, sha in meta["files_sha256"].items():
