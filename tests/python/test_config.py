@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -79,7 +80,7 @@ def test_command_line_flags_override_the_config():
     assert opts.schedule.lr == 3e-5 and opts.steps == 10 and opts.out == Path("elsewhere")
     assert opts.seed == 6 and opts.batch_unit == "config" and opts.model.surface_steps == 2  # the config's
     assert opts.recipe["stage"] == "stage2" and opts.recipe["file"] == "jax_train/configs/shipped.toml"
-    assert opts.recipe["sha256"] == config_lib.hashlib.sha256(SHIPPED.read_bytes()).hexdigest()
+    assert opts.recipe["sha256"] == hashlib.sha256(SHIPPED.read_bytes()).hexdigest()
     assert opts.recipe["command_line"][:2] == ["--lr", "3e-5"]
     assert train_lib.parse_args(["--data", "d", "--out", "o", "--steps", "1"]).recipe is None
 
