@@ -4,14 +4,14 @@
 //! light that leaves the medium. With this crate that is four steps:
 //!
 //! 1. once per mesh and medium: the kernel size sigma_n of the medium
-//!    (Eqs. 12-16) and one descriptor fit per vertex
-//!    ([`VertexDescriptors::precompute`]);
+//!    (Eqs. 12-16) and the point cloud the descriptors are fitted to
+//!    ([`EntryFits::new`]);
 //! 2. once per program: the model folder ([`ModelFiles`]) and a backend
 //!    ([`NativeBackend`] here; `inference::load` picks ONNX Runtime where it
 //!    is installed);
-//! 3. per entry: the interpolated descriptor in the incident frame
-//!    ([`VertexDescriptors::in_incident_frame`]) and one [`Ask`] per exit
-//!    sample, answered in one batch by [`ask::answer`];
+//! 3. per entry: the descriptor fitted there ([`EntryFits::at`], one batch of
+//!    entries at a time), in the incident frame ([`in_incident_frame`]), and
+//!    one [`Ask`] per exit sample, answered in one batch by [`ask::answer`];
 //! 4. per exit: the projection onto the mesh along +/-grad P
 //!    ([`project_local`]); the exit's weight is 1 - absorption.
 //!
@@ -25,7 +25,7 @@ use std::path::Path;
 use glam::{DVec3, Vec3};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
-use sss::descriptor::{project_local, FitOptions, VertexDescriptors};
+use sss::descriptor::{in_incident_frame, project_local, smooth_point, EntryFits, FitOptions};
 use sss::geometry::procedural::Shape;
 use sss::geometry::Bvh;
 use sss::inference::ask::{self, Ask};
@@ -59,7 +59,7 @@ fn run(model_dir: &Path) -> sss::Result<Report> {
     let (g, eta) = (0.5, 1.33);
     let medium = Medium::new(20.0, 0.95, g)?;
     let sigma_n = medium.sigma_n();
-    let descriptors = VertexDescriptors::precompute(&mesh, sigma_n, &FitOptions::PAPER, 1)?;
+    let descriptors = EntryFits::new(&mesh, sigma_n, &FitOptions::PAPER, 1)?;
 
     // 2. The model and its training range.
     let files = ModelFiles::open(model_dir)?;
@@ -68,11 +68,10 @@ fn run(model_dir: &Path) -> sss::Result<Report> {
 
     // 3. An entry: the centre of face 0, light refracted straight in.
     let face = 0;
-    let barycentric = [1.0 / 3.0, 1.0 / 3.0];
-    let [a, b, c] = mesh.triangle(face as usize).map(|v| v.as_dvec3());
-    let entry = (a + b + c) / 3.0;
-    let into_medium = -mesh.face_normal(face as usize).as_dvec3();
-    let (frame, poly) = descriptors.in_incident_frame(&mesh, face, barycentric, into_medium);
+    let entry = smooth_point(&mesh, face, [1.0 / 3.0, 1.0 / 3.0]);
+    let normal = mesh.face_normal(face as usize).as_dvec3();
+    let world = descriptors.at(&[(entry, normal)])?[0];
+    let (frame, poly) = in_incident_frame(&world, -normal);
     let material = [medium.effective_albedo() as f32, g as f32, (2.0 * (eta - 1.25)) as f32];
     let mut rng = Pcg64Mcg::seed_from_u64(7);
     let asks: Vec<Ask> = (0..SAMPLES).map(|_| Ask::draw(poly, material, &mut rng)).collect();

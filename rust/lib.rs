@@ -5,6 +5,7 @@
 //! [`medium`] holds the material reparameterisation (Eqs. 12-16) that sets the
 //! descriptor's kernel size.
 
+pub mod agreement;
 pub mod dataset;
 pub mod descriptor;
 pub mod error;

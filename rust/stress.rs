@@ -71,6 +71,14 @@ pub enum Solid {
     Corner,
     /// Sharp cube seen at the middle of an edge.
     Edge,
+    /// Cube with edges rounded at 0.3, seen at the centre of its top face (the
+    /// agreement suite's; not in the stress sweep).
+    RoundedBox,
+    /// Torus of major radius 0.6 and tube radius 0.4, seen on its outer
+    /// equator (the agreement suite's; not in the stress sweep).
+    Torus,
+    /// Cylinder of radius 1 and length 2, seen on its side (the agreement suite's).
+    Cylinder,
 }
 
 impl Solid {
@@ -83,11 +91,15 @@ impl Solid {
             Solid::Needle => "needle",
             Solid::Corner => "corner",
             Solid::Edge => "edge",
+            Solid::RoundedBox => "rounded-box",
+            Solid::Torus => "torus",
+            Solid::Cylinder => "cylinder",
         }
     }
 
-    /// The procedural shape and its tessellation (coarse: the fits run per vertex).
-    fn shape(self) -> (Shape, u32) {
+    /// The procedural shape and its default tessellation (coarse: meshes as
+    /// coarse as artists make them).
+    pub fn shape(self) -> (Shape, u32) {
         let cube = Shape::RoundedBox {
             half_extents: Vec3::ONE,
             radius: 0.0,
@@ -109,6 +121,21 @@ impl Solid {
                 16,
             ),
             Solid::Corner | Solid::Edge => (cube, 8),
+            Solid::RoundedBox => (
+                Shape::RoundedBox {
+                    half_extents: Vec3::ONE,
+                    radius: 0.3,
+                },
+                8,
+            ),
+            Solid::Torus => (Shape::Torus { major: 0.6, minor: 0.4 }, 2),
+            Solid::Cylinder => (
+                Shape::Cylinder {
+                    radius: 1.0,
+                    half_height: 1.0,
+                },
+                8,
+            ),
         }
     }
 
@@ -123,6 +150,8 @@ impl Solid {
             Solid::Corner => (Vec3::ONE, Vec3::ONE.normalize(), Vec3::new(1.0, -1.0, 0.0).normalize()),
             // Tilted along the edge.
             Solid::Edge => (Vec3::new(1.0, 1.0, 0.0), Vec3::new(1.0, 1.0, 0.0).normalize(), Vec3::Z),
+            Solid::RoundedBox => (Vec3::Z, Vec3::Z, Vec3::X),
+            Solid::Torus | Solid::Cylinder => (Vec3::X, Vec3::X, Vec3::Z),
         }
     }
 }
@@ -142,6 +171,9 @@ pub struct Cell {
     pub eta: f64,
     /// Angle between the camera's view direction and the normal, degrees.
     pub incidence_deg: f32,
+    /// Tessellation of the solid instead of its default ([`Solid::shape`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resolution: Option<u32>,
 }
 
 /// The axes of the sweep (the levels).
@@ -165,6 +197,7 @@ impl Cell {
             g: 0.0,
             eta: 1.33,
             incidence_deg: 0.0,
+            resolution: None,
         }
     }
 
@@ -172,6 +205,7 @@ impl Cell {
     /// target with a footprint of 0.02 sizes across, and the white environment.
     pub fn scene(&self) -> Result<Scene> {
         let (shape, resolution) = self.shape.shape();
+        let resolution = self.resolution.unwrap_or(resolution);
         let mesh = shape
             .mesh(resolution)?
             .transformed(Affine3A::from_scale(Vec3::splat(self.scale)));
@@ -275,6 +309,7 @@ pub fn sweep(reduced: bool) -> Vec<Cell> {
             g: GS[pick(&mut rng, GS.len())],
             eta: ETAS[pick(&mut rng, ETAS.len())],
             incidence_deg: rng.random_range(0.0..=89.0),
+            resolution: None,
         });
     }
     cells

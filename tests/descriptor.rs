@@ -273,11 +273,11 @@ fn unit_square() -> sss::geometry::TriangleMesh {
 }
 
 /// The same sphere check through the whole mesh path: a tessellated procedural
-/// sphere, the Eq. 17 point sampling and the per-vertex precompute, read back
-/// by barycentric interpolation at random surface points.
+/// sphere, the Eq. 17 point sampling and the renderer's entry fits, at random
+/// surface points.
 #[test]
-fn tessellated_sphere_through_precompute() {
-    use sss::descriptor::VertexDescriptors;
+fn tessellated_sphere_through_entry_fits() {
+    use sss::descriptor::EntryFits;
     use sss::geometry::{procedural::Shape, SurfaceSampler};
     let radius = 1.0f32;
     let mesh = Shape::Sphere { radius }.mesh(64).unwrap();
@@ -285,10 +285,11 @@ fn tessellated_sphere_through_precompute() {
     let mut rng = Pcg64Mcg::seed_from_u64(5);
     for ratio in [2.0, 10.0, 50.0] {
         let sigma_n = f64::from(radius) / ratio;
-        let descriptors = VertexDescriptors::precompute(&mesh, sigma_n, &FitOptions::PAPER, 1).unwrap();
+        let descriptors = EntryFits::new(&mesh, sigma_n, &FitOptions::PAPER, 1).unwrap();
         for _ in 0..20 {
             let s = sampler.sample(&mesh, [rng.random(), rng.random(), rng.random()]);
-            let poly = descriptors.interpolate(&mesh, s.face, s.barycentric);
+            let normal = mesh.face_normal(s.face as usize).as_dvec3();
+            let poly = descriptors.at(&[(s.position.as_dvec3(), normal)]).unwrap()[0];
             let x = s.position.as_dvec3();
             let angle = poly.gradient(DVec3::ZERO).angle_between(x.normalize()).to_degrees();
             assert!(angle < 1.0, "R/sigma_n = {ratio}: normal off by {angle} degrees");

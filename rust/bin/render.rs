@@ -120,6 +120,9 @@ fn run(cli: Cli) -> Result<()> {
     };
     let mut renderer = Renderer::new(&scene, options)?;
     let (film, stats) = renderer.render()?;
+    for warning in renderer.subsurface().fit_warnings() {
+        eprintln!("warning: {warning}");
+    }
     let out = cli.out.unwrap_or_else(|| {
         let stem = cli.scene.file_stem().unwrap_or_default();
         Path::new("out").join(stem).with_extension("exr")
@@ -141,6 +144,7 @@ fn run(cli: Cli) -> Result<()> {
             "seconds": seconds(stats.wall),
             "setup_seconds": seconds(stats.setup),
             "samples_per_second": stats.pixel_samples as f64 / seconds(stats.wall),
+            "fit_seconds": seconds(stats.sss.fits),
             "inference_seconds": seconds(stats.sss.inference),
             "projection_seconds": seconds(stats.sss.projection),
             "walk_seconds": seconds(stats.sss.walks),

@@ -36,6 +36,63 @@ enum Command {
     /// Numerical-stability sweep of every method in a white furnace; fails on
     /// any non-finite value or energy gain.
     Stress(StressArgs),
+    /// Agreement of learned and PT [poly] with the walk inside the mesh, per
+    /// solid, tessellation and medium, in a white furnace.
+    Agree(AgreeArgs),
+}
+
+#[derive(Args)]
+struct AgreeArgs {
+    /// The reduced suite (the one the test runs).
+    #[arg(long)]
+    reduced: bool,
+    /// Model directory of the `learned` method.
+    #[arg(long, default_value = "models")]
+    model: PathBuf,
+    /// Samples per pixel of every render.
+    #[arg(long, default_value_t = 4096, value_parser = clap::value_parser!(u32).range(2..))]
+    spp: u32,
+    /// Run only the cells whose label or shape contains this (e.g. `torus`, `eta`).
+    #[arg(long)]
+    cells: Option<String>,
+    /// JSON report, rewritten after every cell.
+    #[arg(long, default_value = "bench/results/agreement.json")]
+    out: PathBuf,
+    /// Markdown table, rewritten after every cell.
+    #[arg(long, default_value = "bench/results/agreement.md")]
+    markdown: PathBuf,
+}
+
+fn agree(args: &AgreeArgs, threads: usize) -> Result<()> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    let mut cells = sss::agreement::suite(args.reduced);
+    if let Some(filter) = &args.cells {
+        cells.retain(|c| c.label.contains(filter.as_str()) || c.shape.name().contains(filter.as_str()));
+        if cells.is_empty() {
+            return Err(Error::Other(format!("--cells '{filter}' matches no cell of the suite")));
+        }
+    }
+    let bar = ProgressBar::new(cells.len() as u64).with_style(
+        ProgressStyle::with_template("agree {bar:40} {pos}/{len} cells {msg} eta {eta}").expect("valid template"),
+    );
+    let mut reports = Vec::with_capacity(cells.len());
+    for cell in &cells {
+        bar.set_message(format!("{} {}", cell.label, cell.shape.name()));
+        reports.push(sss::agreement::run(cell, args.spp, &args.model, threads)?);
+        let json = serde_json::to_string(&reports).map_err(|e| Error::Other(e.to_string()))?;
+        sss::io::write_atomically(&args.out, |tmp| {
+            std::fs::write(tmp, &json).map_err(|e| Error::io(tmp, e))
+        })?;
+        let table = sss::agreement::markdown(&reports);
+        sss::io::write_atomically(&args.markdown, |tmp| {
+            std::fs::write(tmp, &table).map_err(|e| Error::io(tmp, e))
+        })?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    print!("{}", sss::agreement::markdown(&reports));
+    println!("wrote {} and {}", args.out.display(), args.markdown.display());
+    Ok(())
 }
 
 #[derive(Args)]
@@ -221,7 +278,7 @@ fn fit(args: &FitArgs) -> Result<()> {
     println!(
         "mesh             {} ({} vertices, {} triangles)",
         mesh.name,
-        s.vertices,
+        s.fits,
         mesh.indices.len()
     );
     println!(
@@ -238,7 +295,7 @@ fn fit(args: &FitArgs) -> Result<()> {
     println!(
         "wall time        {:.3} s ({:.0} fits/s)",
         s.seconds,
-        s.vertices as f64 / s.seconds
+        s.fits as f64 / s.seconds
     );
     println!(
         "mean |P|         {:.3e} sigma_n (kernel-weighted, at the sampled points)",
@@ -710,6 +767,7 @@ fn main() -> ExitCode {
     }
     let result = match &cli.command {
         Command::Fit(args) => fit(args),
+        Command::Agree(args) => agree(args, rayon::current_num_threads()),
         Command::Trace(args) => trace(args),
         Command::GenData(args) => gen_data(args),
         Command::BenchInfer(args) => bench_infer(args),

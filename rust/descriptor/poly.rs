@@ -187,6 +187,36 @@ impl Cubic {
         Cubic(FrameChange::new(old_from_new).apply(&self.0))
     }
 
+    /// The polynomial about another origin: R(p) = self(p + d). Each monomial
+    /// (x + d_x)^a (y + d_y)^b (z + d_z)^c expands by the binomial theorem.
+    pub fn translated(&self, d: DVec3) -> Cubic {
+        let binomial = |n: u8, k: u8| {
+            [
+                [1.0, 0.0, 0.0, 0.0],
+                [1.0, 1.0, 0.0, 0.0],
+                [1.0, 2.0, 1.0, 0.0],
+                [1.0, 3.0, 3.0, 1.0],
+            ][n as usize][k as usize]
+        };
+        let d = d.to_array();
+        let mut c = [0.0; N_COEFFS];
+        for (&ck, e) in self.0.iter().zip(&EXPONENTS) {
+            for i in 0..=e[0] {
+                for j in 0..=e[1] {
+                    for l in 0..=e[2] {
+                        let factor = [(e[0], i), (e[1], j), (e[2], l)]
+                            .iter()
+                            .zip(d)
+                            .map(|(&(n, k), d)| binomial(n, k) * d.powi(i32::from(n - k)))
+                            .product::<f64>();
+                        c[index_of([i, j, l])] += ck * factor;
+                    }
+                }
+            }
+        }
+        Cubic(c)
+    }
+
     /// The polynomial in coordinates scaled by `s`: R(p) = self(s p) / s, which
     /// keeps R's gradient equal to self's (a degree-d coefficient gains s^(d-1)).
     pub fn scaled(&self, s: f64) -> Cubic {
@@ -291,6 +321,37 @@ mod tests {
         for _ in 0..10 {
             let x = DVec3::new(rng.random(), rng.random(), rng.random());
             assert!((q.eval(x) - p.eval(s * x) / s).abs() < 1e-12);
+        }
+    }
+
+    /// Translation is the substitution p -> p + d: exact recovery of random
+    /// cubics at random points, and a round trip back to the original.
+    #[test]
+    fn translation_substitutes_p_plus_d() {
+        let mut rng = Pcg64Mcg::seed_from_u64(11);
+        for _ in 0..20 {
+            let p = Cubic(std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+            let d = DVec3::new(
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+            );
+            let q = p.translated(d);
+            for _ in 0..10 {
+                let x = DVec3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                );
+                assert!(
+                    (q.eval(x) - p.eval(x + d)).abs() < 1e-11,
+                    "{} vs {}",
+                    q.eval(x),
+                    p.eval(x + d)
+                );
+            }
+            let back = q.translated(-d);
+            assert!(back.0.iter().zip(&p.0).all(|(a, b)| (a - b).abs() < 1e-10));
         }
     }
 

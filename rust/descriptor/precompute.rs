@@ -1,8 +1,12 @@
-//! Per-vertex descriptor precompute for one (mesh, sigma_n) pair.
+//! Per-vertex descriptors of one (mesh, sigma_n) pair (`sss fit`), the
+//! statistics of any set of fits, and the incident frame a descriptor is
+//! rotated into before the walk or the model sees it.
 //!
 //! Fits run once per vertex in world orientation (about 80 bytes per vertex as
-//! f32); at a hit point the three vertex fits are blended with barycentrics and
-//! rotated into the incident frame, so no fit runs at render time.
+//! f32), for renderers that store descriptors with the mesh. The renderer here
+//! fits at the entry points instead ([`super::EntryFits`]): a blend of vertex
+//! fits is not the descriptor of the point between them where triangles are
+//! wider than the kernel.
 
 use std::time::Instant;
 
@@ -10,7 +14,7 @@ use glam::{DMat3, DVec3};
 use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use super::fit::{fit_or_plane, FitOptions, PointCloud, MAX_POINTS};
+use super::fit::{fit_or_plane, Fit, FitOptions, PointCloud, MAX_POINTS};
 use super::poly::{Cubic, N_COEFFS};
 use crate::error::Result;
 use crate::geometry::TriangleMesh;
@@ -24,10 +28,12 @@ pub struct VertexDescriptors {
     pub stats: PrecomputeStats,
 }
 
-/// Aggregate quality and cost of a precompute.
+/// Aggregate quality and cost of a set of fits.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PrecomputeStats {
-    pub vertices: usize,
+    /// Fits made: one per vertex ([`VertexDescriptors`]) or per cell reached
+    /// ([`super::EntryFits`]).
+    pub fits: usize,
     /// Points in the sampled cloud (m of Eq. 17).
     pub cloud_points: usize,
     /// Whether m was capped at [`MAX_POINTS`] ([`PointCloud::is_capped`]).
@@ -48,6 +54,41 @@ pub struct PrecomputeStats {
     pub extent_sigma_n: f64,
 }
 
+/// Running sums over fits, for [`PrecomputeStats`].
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct FitTotals {
+    fits: usize,
+    sum_abs_value: f64,
+    sum_normal_angle: f64,
+    sparse_fits: usize,
+    max_pivot_ratio: f64,
+}
+
+impl FitTotals {
+    pub(crate) fn add(&mut self, fit: &Fit) {
+        self.fits += 1;
+        self.sum_abs_value += fit.mean_abs_value;
+        self.sum_normal_angle += fit.mean_normal_angle;
+        self.sparse_fits += usize::from(fit.kernel_points < N_COEFFS);
+        self.max_pivot_ratio = self.max_pivot_ratio.max(fit.pivot_ratio);
+    }
+
+    pub(crate) fn stats(&self, cloud: &PointCloud, seconds: f64, extent_sigma_n: f64) -> PrecomputeStats {
+        let n = self.fits.max(1) as f64;
+        PrecomputeStats {
+            fits: self.fits,
+            cloud_points: cloud.len(),
+            capped_cloud: cloud.is_capped(),
+            seconds,
+            mean_abs_value: self.sum_abs_value / n,
+            mean_normal_angle: self.sum_normal_angle / n,
+            sparse_fits: self.sparse_fits,
+            max_pivot_ratio: self.max_pivot_ratio,
+            extent_sigma_n,
+        }
+    }
+}
+
 /// Smallest shape, in sigma_n across, that a descriptor describes locally: the
 /// training set's shapes have bounding radii of at least sigma_n
 /// (`GenParams::ratio_range`), so none is much narrower than this.
@@ -58,32 +99,40 @@ impl PrecomputeStats {
     /// kernels (why, and what their descriptors are) and a kernel wider than the
     /// whole mesh (each descriptor is a fit of all of it).
     pub fn warnings(&self) -> Vec<String> {
-        let mut warnings = Vec::new();
-        if self.sparse_fits > 0 {
-            let (cause, result) = if self.capped_cloud {
-                (
-                    format!("the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"),
-                    "their descriptors are the planes of their vertex normals",
-                )
-            } else {
-                (
-                    "the mesh is thin there".to_string(),
-                    "the regularisers decide much of their fits",
-                )
-            };
-            warnings.push(format!(
-                "{} of {} vertices have fewer than {N_COEFFS} points in their kernel ({cause}): {result}",
-                self.sparse_fits, self.vertices
-            ));
+        self.sparse_warning().into_iter().chain(self.extent_warning()).collect()
+    }
+
+    /// Fits whose kernels held fewer points than coefficients, and why.
+    pub fn sparse_warning(&self) -> Option<String> {
+        if self.sparse_fits == 0 {
+            return None;
         }
-        if self.extent_sigma_n < MIN_EXTENT_SIGMA_N {
-            warnings.push(format!(
+        let (cause, result) = if self.capped_cloud {
+            (
+                format!("the point cloud is capped at {MAX_POINTS} points, too few for a kernel this small against the mesh"),
+                "their descriptors are the planes of their normals",
+            )
+        } else {
+            (
+                "the mesh is thin there".to_string(),
+                "the regularisers decide much of their fits",
+            )
+        };
+        Some(format!(
+            "{} of {} fits have fewer than {N_COEFFS} points in their kernel ({cause}): {result}",
+            self.sparse_fits, self.fits
+        ))
+    }
+
+    /// A mesh narrower than any training shape, known before any fit runs.
+    pub fn extent_warning(&self) -> Option<String> {
+        (self.extent_sigma_n < MIN_EXTENT_SIGMA_N).then(|| {
+            format!(
                 "the mesh is {:.3e} sigma_n across, less than the {MIN_EXTENT_SIGMA_N} of the smallest \
                  training shapes: every kernel holds all of it, so the descriptors describe no neighbourhood",
                 self.extent_sigma_n
-            ));
-        }
-        warnings
+            )
+        })
     }
 }
 
@@ -103,44 +152,13 @@ impl VertexDescriptors {
             .progress_with(bar)
             .map(|(p, n)| fit_or_plane(&cloud, p.as_dvec3(), n.as_dvec3(), sigma_n, DMat3::IDENTITY, options))
             .collect::<Result<_>>()?;
-        let n = fits.len() as f64;
-        let stats = PrecomputeStats {
-            vertices: fits.len(),
-            cloud_points: cloud.len(),
-            capped_cloud: cloud.is_capped(),
-            seconds: start.elapsed().as_secs_f64(),
-            mean_abs_value: fits.iter().map(|f| f.mean_abs_value).sum::<f64>() / n,
-            mean_normal_angle: fits.iter().map(|f| f.mean_normal_angle).sum::<f64>() / n,
-            sparse_fits: fits.iter().filter(|f| f.kernel_points < N_COEFFS).count(),
-            max_pivot_ratio: fits.iter().map(|f| f.pivot_ratio).fold(0.0, f64::max),
-            extent_sigma_n: {
-                let (lo, hi) = mesh.bounds();
-                f64::from((hi - lo).max_element()) / sigma_n
-            },
-        };
+        let mut totals = FitTotals::default();
+        fits.iter().for_each(|f| totals.add(f));
+        let (lo, hi) = mesh.bounds();
+        let extent_sigma_n = f64::from((hi - lo).max_element()) / sigma_n;
+        let stats = totals.stats(&cloud, start.elapsed().as_secs_f64(), extent_sigma_n);
         let coeffs = fits.iter().map(|f| f.poly.to_f32()).collect();
         Ok(VertexDescriptors { sigma_n, coeffs, stats })
-    }
-
-    /// The barycentric blend of the three vertex fits of `face` (world orientation).
-    pub fn interpolate(&self, mesh: &TriangleMesh, face: u32, barycentric: [f32; 2]) -> Cubic {
-        let [b1, b2] = barycentric.map(f64::from);
-        let weights = [1.0 - b1 - b2, b1, b2];
-        let mut c = [0.0; N_COEFFS];
-        for (&v, w) in mesh.indices[face as usize].iter().zip(weights) {
-            for (c, &vc) in c.iter_mut().zip(&self.coeffs[v as usize]) {
-                *c += w * f64::from(vc);
-            }
-        }
-        Cubic(c)
-    }
-
-    /// The interpolated fit in its [`incident_frame`] for the refracted
-    /// direction `z` (world space): the frame (world from local) and the fit in it.
-    pub fn in_incident_frame(&self, mesh: &TriangleMesh, face: u32, barycentric: [f32; 2], z: DVec3) -> (DMat3, Cubic) {
-        let world = self.interpolate(mesh, face, barycentric);
-        let frame = incident_frame(z, world.gradient(DVec3::ZERO));
-        (frame, world.rotated(frame))
     }
 
     /// Writes `coeffs` (n x 20), and the `positions` and `normals` (n x 3) of
@@ -163,6 +181,13 @@ impl VertexDescriptors {
         let data = self.coeffs.iter().flatten().copied().collect();
         crate::io::write_npy_f32(path, self.coeffs.len(), N_COEFFS, data)
     }
+}
+
+/// A descriptor `world` (world orientation) in its [`incident_frame`] for the
+/// refracted direction `z` (world space): the frame (world from local) and P in it.
+pub fn in_incident_frame(world: &Cubic, z: DVec3) -> (DMat3, Cubic) {
+    let frame = incident_frame(z, world.gradient(DVec3::ZERO));
+    (frame, world.rotated(frame))
 }
 
 /// The incident frame of a descriptor, columns (x, y, z) in world space: z the
@@ -237,14 +262,15 @@ mod tests {
     /// On a sphere, the fit in a frame whose z is the inward normal (normal
     /// incidence) has grad P(0) = -z: the rotation carries the descriptor along.
     #[test]
-    fn interpolated_fit_in_the_incident_frame() {
+    fn entry_fit_in_the_incident_frame() {
         let mesh = Shape::Sphere { radius: 1.0 }.mesh(24).unwrap();
-        let d = VertexDescriptors::precompute(&mesh, 0.2, &FitOptions::PAPER, 3).unwrap();
-        assert_eq!(d.coeffs.len(), mesh.positions.len());
+        let fits = super::super::EntryFits::new(&mesh, 0.2, &FitOptions::PAPER, 3).unwrap();
         for face in [0u32, 17, 300] {
             let [a, b, c] = mesh.triangle(face as usize);
             let x = ((a + b + c) / 3.0).as_dvec3();
-            let (frame, local) = d.in_incident_frame(&mesh, face, [1.0 / 3.0; 2], -x.normalize());
+            let n = mesh.face_normal(face as usize).as_dvec3();
+            let world = fits.at(&[(x, n)]).unwrap()[0];
+            let (frame, local) = in_incident_frame(&world, -x.normalize());
             assert!((frame.z_axis + x.normalize()).length() < 1e-12);
             let g = local.gradient(DVec3::ZERO);
             assert!((g.normalize() - -DVec3::Z).length() < 0.02, "{g}");

@@ -83,12 +83,13 @@ impl RenderStats {
         let wall = self.wall.as_secs_f64().max(1e-9);
         let share = |d: Duration| 100.0 * d.as_secs_f64() / wall;
         format!(
-            "{} spp in {:.2} s (+{:.2} s setup): {:.0} samples/s; inference {:.1}%, projection {:.1}%, \
-             walks {:.1}%; {} BSSRDF queries, {} projection misses{}",
+            "{} spp in {:.2} s (+{:.2} s setup): {:.0} samples/s; descriptor fits {:.1}%, inference {:.1}%, \
+             projection {:.1}%, walks {:.1}%; {} BSSRDF queries, {} projection misses{}",
             self.spp,
             wall,
             self.setup.as_secs_f64(),
             self.pixel_samples as f64 / wall,
+            share(self.sss.fits),
             share(self.sss.inference),
             share(self.sss.projection),
             share(self.sss.walks),

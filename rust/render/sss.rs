@@ -26,7 +26,9 @@ use rayon::prelude::*;
 
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
-use crate::descriptor::{project_local, Cubic, FitOptions, PrecomputeStats, VertexDescriptors};
+use crate::descriptor::{
+    in_incident_frame, project_local, smooth_point, Cubic, EntryFits, FitOptions, PrecomputeStats, N_COEFFS,
+};
 use crate::error::{Error, Result};
 use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::ask::{self, Ask};
@@ -95,7 +97,8 @@ struct Channel {
     sigma_n: f64,
     /// The material features of the model: alpha_eff', g, 2 (eta - 1.25), clamped.
     material_features: [f32; 3],
-    descriptors: Option<VertexDescriptors>,
+    /// Descriptors fitted at the entries (the descriptor methods only).
+    descriptors: Option<EntryFits>,
 }
 
 /// A closed mesh made of a subsurface material, with what its method needs.
@@ -149,7 +152,17 @@ pub struct SssStats {
     pub inference: Duration,
     /// Projection onto the mesh.
     pub projection: Duration,
+    /// Descriptor fits at the entries, and their re-centring.
+    pub fits: Duration,
     pub walks: Duration,
+}
+
+/// The descriptor of one query: where it is centred (scene units), its
+/// incident frame (world from local) and P in that frame.
+struct Local {
+    origin: DVec3,
+    frame: DMat3,
+    poly: Cubic,
 }
 
 /// An entry into a subsurface object, for one channel.
@@ -227,12 +240,10 @@ impl Subsurface {
                 }
                 let sigma_n = m.sigma_n();
                 let descriptors = if method.needs_descriptors() {
-                    let descriptors =
-                        VertexDescriptors::precompute(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
-                    let warnings = descriptors.stats.warnings();
-                    if !quiet && !warnings.is_empty() && !fit_warned[object.material] {
-                        fit_warned[object.material] = true;
-                        for warning in warnings {
+                    let descriptors = EntryFits::new(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
+                    if let Some(warning) = descriptors.stats().extent_warning() {
+                        if !quiet && !fit_warned[object.material] {
+                            fit_warned[object.material] = true;
                             eprintln!(
                                 "warning: material '{}', mesh {}: {warning}",
                                 material.name, object.mesh.name
@@ -274,15 +285,37 @@ impl Subsurface {
         })
     }
 
-    /// The descriptor precompute of every channel of every object (empty unless
-    /// the method needs descriptors): their fit quality and conditioning.
+    /// The descriptor fits of every channel of every object made so far (empty
+    /// unless the method needs descriptors): their fit quality and conditioning.
     pub fn precompute_stats(&self) -> Vec<PrecomputeStats> {
         self.objects
             .iter()
             .flatten()
             .flat_map(|o| &o.channels)
-            .filter_map(|c| c.descriptors.as_ref().map(|d| d.stats))
+            .filter_map(|c| c.descriptors.as_ref().map(EntryFits::stats))
             .collect()
+    }
+
+    /// What the fits made so far should tell a user: sparse kernels, once per
+    /// material (the descriptors are fitted during the render, so this comes after it).
+    pub fn fit_warnings(&self) -> Vec<String> {
+        let mut said = Vec::new();
+        let mut warnings = Vec::new();
+        for object in self.objects.iter().flatten() {
+            let warning = object
+                .channels
+                .iter()
+                .filter_map(|c| c.descriptors.as_ref().and_then(|d| d.stats().sparse_warning()))
+                .next();
+            if let Some(warning) = warning.filter(|_| !said.contains(&object.material)) {
+                said.push(object.material.clone());
+                warnings.push(format!(
+                    "material '{}', mesh {}: {warning}",
+                    object.material, object.mesh.name
+                ));
+            }
+        }
+        warnings
     }
 
     /// Bounds the descriptor features the model sees to `range` (one interval
@@ -323,24 +356,55 @@ impl Subsurface {
         (object, &object.channels[q.channel])
     }
 
-    /// The incident frame (z along the refracted direction) and the
-    /// interpolated descriptor in it, for a query of a descriptor method.
-    fn local_polynomial(&self, q: &Query) -> (DMat3, Cubic) {
-        let (object, channel) = self.channel(q);
-        let descriptors = channel.descriptors.as_ref().expect("descriptor methods precompute");
-        descriptors.in_incident_frame(&object.mesh, q.face, q.barycentric, q.direction.as_dvec3().normalize())
+    /// The descriptor of each query of a descriptor method: its origin, the
+    /// entry moved onto the smooth surface of the vertex normals
+    /// ([`smooth_point`]), the incident frame there (z along the refracted
+    /// direction) and P fitted at the origin, in that frame.
+    fn local_polynomials(&self, queries: &[Query]) -> Result<Vec<Local>> {
+        let mut groups: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+        for (i, q) in queries.iter().enumerate() {
+            match groups.iter_mut().find(|(key, _)| *key == (q.object, q.channel)) {
+                Some((_, members)) => members.push(i),
+                None => groups.push(((q.object, q.channel), vec![i])),
+            }
+        }
+        let origins: Vec<DVec3> = queries
+            .par_iter()
+            .map(|q| smooth_point(&self.channel(q).0.mesh, q.face, q.barycentric))
+            .collect();
+        let mut world = vec![Cubic([0.0; N_COEFFS]); queries.len()];
+        for (_, members) in groups {
+            let (_, channel) = self.channel(&queries[members[0]]);
+            let descriptors = channel.descriptors.as_ref().expect("descriptor methods fit");
+            let entries: Vec<(DVec3, DVec3)> = members
+                .iter()
+                .map(|&i| (origins[i], queries[i].normal.as_dvec3()))
+                .collect();
+            for (i, poly) in members.into_iter().zip(descriptors.at(&entries)?) {
+                world[i] = poly;
+            }
+        }
+        Ok(queries
+            .par_iter()
+            .zip(origins)
+            .zip(world)
+            .map(|((q, origin), world)| {
+                let (frame, poly) = in_incident_frame(&world, q.direction.as_dvec3().normalize());
+                Local { origin, frame, poly }
+            })
+            .collect())
     }
 
     /// The exit point and its normal for `local`, a point in the scaled
     /// incident frame, projected onto the mesh along grad P ([`project_local`]).
-    fn exit_on_mesh(&self, q: &Query, (frame, poly): &(DMat3, Cubic), local: DVec3) -> Option<(Vec3, Vec3)> {
+    fn exit_on_mesh(&self, q: &Query, descriptor: &Local, local: DVec3) -> Option<(Vec3, Vec3)> {
         let (object, channel) = self.channel(q);
         let hit = project_local(
             &object.bvh,
-            q.point.as_dvec3(),
-            frame,
+            descriptor.origin,
+            &descriptor.frame,
             channel.sigma_n,
-            poly,
+            &descriptor.poly,
             local,
             object.projection_range,
         )?;
@@ -353,11 +417,13 @@ impl Subsurface {
         model: &mut dyn BssrdfModel,
         stats: &mut SssStats,
     ) -> Result<Vec<Exit>> {
-        let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
+        let start = Instant::now();
+        let locals = self.local_polynomials(queries)?;
+        stats.fits += start.elapsed();
         let asks: Vec<Ask> = queries
             .par_iter_mut()
             .zip(&locals)
-            .map(|(q, (_, poly))| {
+            .map(|(q, Local { poly, .. })| {
                 let material = self.channel(q).1.material_features;
                 Ask::draw(*poly, material, &mut q.rng)
             })
@@ -407,12 +473,14 @@ impl Subsurface {
 
     fn resolve_poly(&self, queries: &mut [Query], stats: &mut SssStats) -> Result<Vec<Exit>> {
         let start = Instant::now();
-        let locals: Vec<(DMat3, Cubic)> = queries.par_iter().map(|q| self.local_polynomial(q)).collect();
+        let locals = self.local_polynomials(queries)?;
+        stats.fits += start.elapsed();
+        let start = Instant::now();
         // Each walk's exit, or None and whether the walk failed (capped or leaked).
         let walks: Vec<(Option<DVec3>, bool)> = queries
             .par_iter_mut()
             .zip(&locals)
-            .map(|(q, &(_, poly))| {
+            .map(|(q, &Local { poly, .. })| {
                 let (_, channel) = self.channel(q);
                 let walk = WalkMedium {
                     sigma_t: channel.walk.sigma_t * channel.sigma_n,
