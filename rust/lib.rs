@@ -3,20 +3,20 @@
 //! Data flows one way: [`geometry`] -> [`descriptor`] (the local polynomial of
 //! section 4) -> tracer/dataset -> training -> model -> inference -> renderer.
 //! [`medium`] holds the material reparameterisation (Eqs. 12-16) that sets the
-//! descriptor's kernel size.
+//! descriptor's kernel size. [`scenes`] builds the project's glTF scenes, and
+//! [`eval`] holds the tools that measure the pipeline against its references.
 
-pub mod agreement;
 pub mod dataset;
 pub mod descriptor;
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod inference;
 pub mod io;
 pub mod medium;
 pub mod random;
 pub mod render;
-pub mod stress;
-pub mod trace;
+pub mod scenes;
 pub mod volpath;
 
 pub use error::{Error, Result};

@@ -6,7 +6,7 @@
 
 use std::path::PathBuf;
 
-use sss::agreement::{run, suite};
+use sss::eval::agreement::{run, suite};
 use sss::render::Method;
 
 /// Largest relative deviation from `volpath` that passes.

@@ -9,8 +9,8 @@ use sss::geometry::procedural::Shape;
 use sss::geometry::TriangleMesh;
 use sss::render::gltf_scene::{load, LoadOptions};
 use sss::render::scene::{Environment, PunctualLight, Scene, SubsurfaceMedium, Surface};
-use sss::render::scene_writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
-use sss::render::scenes;
+use sss::scenes;
+use sss::scenes::writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
 
 fn temp_dir(test: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("sss-render-scene-{}-{test}", std::process::id()));

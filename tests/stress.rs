@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 
 use glam::Vec3;
+use sss::eval::stress::{confirmed, furnace_check, run_cell, sweep, Summary, GAIN_SIGMAS};
 use sss::render::Method;
-use sss::stress::{confirmed, furnace_check, run_cell, sweep, Summary, GAIN_SIGMAS};
 
 fn model_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")

@@ -12,10 +12,10 @@ use glam::{Affine3A, DVec3, Vec3};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use sss::descriptor::Cubic;
+use sss::eval::trace::{run, BoundaryKind, ExitRecord, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::geometry::procedural::Shape;
 use sss::geometry::{Bvh, TriangleMesh};
 use sss::medium::Medium;
-use sss::trace::{run, BoundaryKind, ExitRecord, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::volpath::{trace_path, Boundary, Flight, PathOutcome, PolyBoundary, WalkMedium};
 
 // ---------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 //! Samples per second of both backends (criterion): batch sizes 1 to 65 536,
-//! 1 and 2 threads, full and shared mode (see `sss::inference::throughput`).
+//! 1 and 2 threads, full and shared mode (see `sss::eval::throughput`).
 //!
 //! `cargo bench --bench inference` (model: `models/`). `sss bench-infer` is the
 //! short version of the same measurement, with FLOP/s against the CPU's peak.
@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use sss::inference::throughput::{Batch, Mode};
+use sss::eval::throughput::{Batch, Mode};
 use sss::inference::{BssrdfModel, NativeBackend, OrtBackend};
 
 fn inference(c: &mut Criterion) {

@@ -53,7 +53,7 @@ fn geometries() -> Vec<Geometry> {
     slab[9] = 1.0 / thickness;
     let slab_mesh = Shape::Slab {
         thickness: thickness as f32,
-        half_width: (sss::trace::SLAB_HALF_WIDTH * thickness) as f32,
+        half_width: (sss::eval::trace::SLAB_HALF_WIDTH * thickness) as f32,
     }
     .mesh(8)
     .expect("slab mesh");

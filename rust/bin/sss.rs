@@ -5,10 +5,10 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use sss::descriptor::{FitOptions, VertexDescriptors};
+use sss::eval::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::geometry::{load::load_mesh, procedural::Shape, TriangleMesh};
 use sss::inference::{BackendChoice, ModelFiles};
 use sss::medium::Medium;
-use sss::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::{Error, Result};
 
 #[derive(Parser)]
@@ -65,7 +65,7 @@ struct AgreeArgs {
 
 fn agree(args: &AgreeArgs, threads: usize) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
-    let mut cells = sss::agreement::suite(args.reduced);
+    let mut cells = sss::eval::agreement::suite(args.reduced);
     if let Some(filter) = &args.cells {
         cells.retain(|c| c.label.contains(filter.as_str()) || c.shape.name().contains(filter.as_str()));
         if cells.is_empty() {
@@ -78,19 +78,19 @@ fn agree(args: &AgreeArgs, threads: usize) -> Result<()> {
     let mut reports = Vec::with_capacity(cells.len());
     for cell in &cells {
         bar.set_message(format!("{} {}", cell.label, cell.shape.name()));
-        reports.push(sss::agreement::run(cell, args.spp, &args.model, threads)?);
+        reports.push(sss::eval::agreement::run(cell, args.spp, &args.model, threads)?);
         let json = serde_json::to_string(&reports).map_err(|e| Error::Other(e.to_string()))?;
         sss::io::write_atomically(&args.out, |tmp| {
             std::fs::write(tmp, &json).map_err(|e| Error::io(tmp, e))
         })?;
-        let table = sss::agreement::markdown(&reports);
+        let table = sss::eval::agreement::markdown(&reports);
         sss::io::write_atomically(&args.markdown, |tmp| {
             std::fs::write(tmp, &table).map_err(|e| Error::io(tmp, e))
         })?;
         bar.inc(1);
     }
     bar.finish_and_clear();
-    print!("{}", sss::agreement::markdown(&reports));
+    print!("{}", sss::eval::agreement::markdown(&reports));
     println!("wrote {} and {}", args.out.display(), args.markdown.display());
     Ok(())
 }
@@ -121,7 +121,7 @@ struct StressArgs {
 fn stress(args: &StressArgs) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
     use sss::render::Method;
-    let mut cells = sss::stress::sweep(args.reduced);
+    let mut cells = sss::eval::stress::sweep(args.reduced);
     if let Some(filter) = &args.cells {
         cells.retain(|c| c.label.contains(filter.as_str()));
         if cells.is_empty() {
@@ -135,8 +135,9 @@ fn stress(args: &StressArgs) -> Result<()> {
     for cell in &cells {
         for method in Method::ALL {
             bar.set_message(format!("{} {method}", cell.label));
-            let report =
-                bar.suspend(|| sss::stress::run_cell(cell, method, args.spp.unwrap_or(cell.spp(method)), &args.model))?;
+            let report = bar.suspend(|| {
+                sss::eval::stress::run_cell(cell, method, args.spp.unwrap_or(cell.spp(method)), &args.model)
+            })?;
             if !report.passed() {
                 // Not bar.println: a hidden bar (no terminal) drops its lines.
                 bar.suspend(|| {
@@ -153,15 +154,15 @@ fn stress(args: &StressArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    let json = sss::stress::json(&reports).to_string();
+    let json = sss::eval::stress::json(&reports).to_string();
     sss::io::write_atomically(&args.out, |tmp| {
         std::fs::write(tmp, &json).map_err(|e| Error::io(tmp, e))
     })?;
-    let table = sss::stress::markdown(&reports);
+    let table = sss::eval::stress::markdown(&reports);
     sss::io::write_atomically(&args.markdown, |tmp| {
         std::fs::write(tmp, &table).map_err(|e| Error::io(tmp, e))
     })?;
-    let summary = sss::stress::Summary::new(&reports);
+    let summary = sss::eval::stress::Summary::new(&reports);
     println!("{}", summary.line());
     println!("wrote {} and {}", args.out.display(), args.markdown.display());
     if summary.passed() {
@@ -182,7 +183,7 @@ struct ScenesArgs {
 }
 
 fn scenes(args: &ScenesArgs) -> Result<()> {
-    for (name, scene) in sss::render::scenes::all()? {
+    for (name, scene) in sss::scenes::all()? {
         let path = args.out.join(format!("{name}.gltf"));
         scene.write(&path)?;
         let bytes = std::fs::metadata(path.with_extension("bin")).map_or(0, |m| m.len());
@@ -432,9 +433,9 @@ fn trace(args: &TraceArgs) -> Result<()> {
     if let Some(dir) = &args.model {
         let threads = rayon::current_num_threads();
         let mut model = sss::inference::load(&ModelFiles::open(dir)?, args.backend, threads)?;
-        return trace_model(args, &sss::trace::run_model(&config, model.as_mut())?);
+        return trace_model(args, &sss::eval::trace::run_model(&config, model.as_mut())?);
     }
-    let stats = sss::trace::run(&config)?;
+    let stats = sss::eval::trace::run(&config)?;
     if args.json {
         println!("{}", trace_json(&stats));
     } else {
@@ -458,7 +459,7 @@ fn trace(args: &TraceArgs) -> Result<()> {
 }
 
 /// Reports the model's answer in the tracer's terms.
-fn trace_model(args: &TraceArgs, stats: &sss::trace::ModelTraceStats) -> Result<()> {
+fn trace_model(args: &TraceArgs, stats: &sss::eval::trace::ModelTraceStats) -> Result<()> {
     let rows = [
         ("reflected", &stats.reflected),
         ("transmitted", &stats.transmitted),
@@ -676,7 +677,7 @@ struct BenchInferArgs {
 }
 
 fn bench_infer(args: &BenchInferArgs) -> Result<()> {
-    use sss::inference::throughput::{peak_flops_per_core, samples_per_second, Mode};
+    use sss::eval::throughput::{peak_flops_per_core, samples_per_second, Mode};
     use sss::inference::{NativeBackend, OrtBackend};
     sss::error::check_range(
         "seconds",

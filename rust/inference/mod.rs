@@ -18,7 +18,6 @@ pub mod model;
 pub mod native;
 pub mod onnx_runtime;
 pub mod onnx_weights;
-pub mod throughput;
 
 use std::path::Path;
 

@@ -1,8 +1,7 @@
 //! The renderer: glTF scenes, a wavefront path tracer with next-event
 //! estimation and MIS, and the learned BSSRDF next to its references.
 //!
-//! [`scene`] is what is drawn, [`gltf_scene`] reads it and [`scene_writer`]
-//! writes the project's own [`scenes`]; [`accel`],
+//! [`scene`] is what is drawn and [`gltf_scene`] reads it; [`accel`],
 //! [`camera`], [`light`] and [`bsdf`] are the pieces of light transport;
 //! [`sss`] resolves subsurface scattering by one of four methods; the
 //! [`integrator`] ties them together into a [`film::Film`].
@@ -16,8 +15,6 @@ pub mod integrator;
 pub mod light;
 pub mod sampling;
 pub mod scene;
-pub mod scene_writer;
-pub mod scenes;
 pub mod sss;
 
 pub use integrator::{RenderOptions, RenderStats, Renderer};

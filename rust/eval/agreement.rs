@@ -1,6 +1,6 @@
 //! Agreement suite: the learned BSSRDF and PT [poly] against the volumetric
 //! walk inside the mesh, cell by cell, in the white furnace of the stress
-//! suite ([`crate::stress::Cell::scene`]).
+//! suite ([`crate::eval::stress::Cell::scene`]).
 //!
 //! A cell is a closed solid, a tessellation of it and a medium; its camera
 //! sees a patch of the surface only, so the image mean is the object mean.
@@ -16,9 +16,9 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::error::Result;
+use crate::eval::stress::{Cell, Solid, IMAGE};
 use crate::inference::BackendChoice;
 use crate::render::{Method, RenderOptions, Renderer};
-use crate::stress::{Cell, Solid, IMAGE};
 
 /// The methods compared with `volpath`, and `volpath` itself first.
 pub const METHODS: [Method; 3] = [Method::Volpath, Method::VolpathPoly, Method::Learned];

@@ -7,10 +7,10 @@ use std::time::{Duration, Instant};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
-use super::model::{EXIT, LATENT, Z};
-use super::BssrdfModel;
 use crate::dataset::FEATURES;
 use crate::error::Result;
+use crate::inference::model::{EXIT, LATENT, Z};
+use crate::inference::BssrdfModel;
 
 /// How a renderer uses the model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,6 +1,6 @@
 //! glTF 2.0 scenes written from meshes built in code: the project's own scenes
-//! ([`super::scenes`]) and the loader's tests, in the conventions that
-//! [`super::gltf_scene::load`] reads.
+//! ([`super`]) and the loader's tests, in the conventions that
+//! [`crate::render::gltf_scene::load`] reads.
 //!
 //! A scene is `name.gltf` plus `name.bin` (positions and normals as
 //! little-endian f32, indices as u32), both complete before either is renamed
@@ -13,10 +13,10 @@ use std::path::Path;
 use glam::{Affine3A, Quat, Vec3};
 use serde_json::{json, Map, Value};
 
-use super::scene::SubsurfaceMedium;
 use crate::error::{Error, Result};
 use crate::geometry::TriangleMesh;
 use crate::io::write_atomically;
+use crate::render::scene::SubsurfaceMedium;
 
 /// A material to write: a surface and the radiance it emits.
 #[derive(Clone, Debug, PartialEq)]

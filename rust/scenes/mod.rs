@@ -8,11 +8,13 @@ use std::f32::consts::PI;
 
 use glam::{Affine3A, Quat, Vec2, Vec3};
 
-use super::scene::SubsurfaceMedium;
-use super::scene_writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
+pub mod writer;
+
 use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
 use crate::geometry::TriangleMesh;
+use crate::render::scene::SubsurfaceMedium;
+use writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
 
 /// Every scene with its file stem, in the order `sss scenes` writes them.
 pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
