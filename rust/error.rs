@@ -8,8 +8,9 @@ use std::path::PathBuf;
 pub enum Error {
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    /// What is wrong with a file: its format, its contents or writing it.
     #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    File { path: PathBuf, message: String },
     #[error("{mesh}: vertex {vertex} has a non-finite coordinate {value:?}")]
     NonFinite {
         mesh: String,
@@ -62,8 +63,8 @@ impl Error {
         }
     }
 
-    pub fn parse(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
-        Error::Parse {
+    pub fn file(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Error::File {
             path: path.into(),
             message: message.into(),
         }

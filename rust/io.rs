@@ -27,17 +27,16 @@ fn temporary_sibling(path: &Path) -> PathBuf {
 
 /// Writes a 2-D f32 array as .npy, atomically.
 pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: Vec<f32>) -> Result<()> {
-    let array = ndarray::Array2::from_shape_vec((rows, cols), data)
-        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+    let array = ndarray::Array2::from_shape_vec((rows, cols), data).map_err(|e| Error::file(path, e.to_string()))?;
     write_atomically(path, |tmp| {
-        ndarray_npy::write_npy(tmp, &array).map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+        ndarray_npy::write_npy(tmp, &array).map_err(|e| Error::file(path, e.to_string()))
     })
 }
 
 /// Writes named 2-D f32 arrays (name, rows, columns, row-major data) as one
 /// .npz, atomically.
 pub fn write_npz_f32(path: &Path, arrays: Vec<(&str, usize, usize, Vec<f32>)>) -> Result<()> {
-    let fail = |e: &dyn std::fmt::Display| Error::Other(format!("{}: {e}", path.display()));
+    let fail = |e: &dyn std::fmt::Display| Error::file(path, e.to_string());
     write_atomically(path, |tmp| {
         let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
         let mut npz = ndarray_npy::NpzWriter::new(file);

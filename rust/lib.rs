@@ -21,6 +21,37 @@ pub mod volpath;
 
 pub use error::{Error, Result};
 
+/// The binaries' sink for the library's `log` records: warnings as
+/// `warning: ...` and notes as plain lines on stderr. The library says what
+/// it has to say through `log::warn!` and `log::info!` only, so a program
+/// that embeds it picks its own logger, or none and silence.
+struct Stderr;
+
+impl log::Log for Stderr {
+    fn enabled(&self, metadata: &log::Metadata) -> bool {
+        metadata.level() <= log::max_level()
+    }
+
+    fn log(&self, record: &log::Record) {
+        if self.enabled(record.metadata()) {
+            match record.level() {
+                log::Level::Error => eprintln!("error: {}", record.args()),
+                log::Level::Warn => eprintln!("warning: {}", record.args()),
+                _ => eprintln!("{}", record.args()),
+            }
+        }
+    }
+
+    fn flush(&self) {}
+}
+
+/// Installs [`Stderr`] as the logger, at info level (once per process).
+pub fn init_logging() {
+    if log::set_logger(&Stderr).is_ok() {
+        log::set_max_level(log::LevelFilter::Info);
+    }
+}
+
 /// Most worker threads a binary's `--threads` accepts: each is an OS thread,
 /// so more than this is a typo, not a machine.
 pub const MAX_THREADS: usize = 4096;

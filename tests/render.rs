@@ -28,7 +28,6 @@ fn options(method: Method, spp: u32, size: u32) -> RenderOptions {
         backend: BackendChoice::Native,
         threads: 1,
         progress: false,
-        quiet: false,
     }
 }
 

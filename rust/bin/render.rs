@@ -1,11 +1,15 @@
 //! `render`: the project's main job. Renders a glTF scene (by default
 //! `scenes/default.gltf` with the shipped model) to linear EXR and sRGB PNG.
 
+#[path = "names.rs"]
+mod names;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use names::one_of;
 use sss::inference::BackendChoice;
 use sss::render::gltf_scene::{self, LoadOptions};
 use sss::render::{Method, RenderOptions, Renderer};
@@ -35,11 +39,11 @@ struct Cli {
     #[arg(long, num_args = 1..=2, value_names = ["W", "H"], default_values_t = [400])]
     res: Vec<u32>,
     /// Subsurface method for every SSS material.
-    #[arg(long, value_enum, default_value_t = Method::Learned)]
+    #[arg(long, value_parser = one_of::<Method>(Method::ALL.map(Method::name)), default_value = "learned")]
     sss: Method,
     /// Inference backend of the learned model (auto: ONNX Runtime when its
     /// library is found, else native).
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)), default_value = "auto")]
     backend: BackendChoice,
     /// Model folder (ONNX graphs + model.json).
     #[arg(long, default_value = "models")]
@@ -64,6 +68,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
+    sss::init_logging();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -116,12 +121,11 @@ fn run(cli: Cli) -> Result<()> {
         backend: cli.backend,
         threads,
         progress: true,
-        quiet: false,
     };
     let mut renderer = Renderer::new(&scene, options)?;
     let (film, stats) = renderer.render()?;
     for warning in renderer.subsurface().fit_warnings() {
-        eprintln!("warning: {warning}");
+        log::warn!("{warning}");
     }
     let out = cli.out.unwrap_or_else(|| {
         let stem = cli.scene.file_stem().unwrap_or_default();

@@ -1,9 +1,14 @@
 //! `sss`: the command-line front end of the library's pipeline stages.
 
+#[path = "names.rs"]
+mod names;
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use names::one_of;
+use sss::dataset::Frame;
 use sss::descriptor::{FitOptions, VertexDescriptors};
 use sss::eval::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::geometry::{load::load_mesh, procedural::Shape, TriangleMesh};
@@ -65,6 +70,8 @@ struct AgreeArgs {
 
 fn agree(args: &AgreeArgs, threads: usize) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
+    // Every cell is an extreme on purpose: its warnings are expected.
+    log::set_max_level(log::LevelFilter::Error);
     let mut cells = sss::eval::agreement::suite(args.reduced);
     if let Some(filter) = &args.cells {
         cells.retain(|c| c.label.contains(filter.as_str()) || c.shape.name().contains(filter.as_str()));
@@ -120,6 +127,8 @@ struct StressArgs {
 
 fn stress(args: &StressArgs) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
+    // The table counts what the renders would warn about.
+    log::set_max_level(log::LevelFilter::Error);
     use sss::render::Method;
     let mut cells = sss::eval::stress::sweep(args.reduced);
     if let Some(filter) = &args.cells {
@@ -266,10 +275,13 @@ fn fit(args: &FitArgs) -> Result<()> {
     let mesh = args.mesh.load()?;
     let topology = mesh.topology();
     if !topology.is_closed() {
-        eprintln!(
-            "warning: {}: not a closed volume ({} boundary, {} non-manifold, {} inconsistently oriented edges); \
+        log::warn!(
+            "{}: not a closed volume ({} boundary, {} non-manifold, {} inconsistently oriented edges); \
              its descriptors describe a surface, not a volume",
-            mesh.name, topology.boundary_edges, topology.non_manifold_edges, topology.inconsistent_edges
+            mesh.name,
+            topology.boundary_edges,
+            topology.non_manifold_edges,
+            topology.inconsistent_edges
         );
     }
     let medium = args.medium.medium()?;
@@ -312,7 +324,7 @@ fn fit(args: &FitArgs) -> Result<()> {
     );
     println!("max pivot ratio  {:.3e}", s.max_pivot_ratio);
     for warning in s.warnings() {
-        eprintln!("warning: {}: {warning}", mesh.name);
+        log::warn!("{}: {warning}", mesh.name);
     }
     let unused = mesh.unused_vertices();
     if unused > 0 {
@@ -379,7 +391,7 @@ struct TraceArgs {
     #[arg(long, num_args = 0..=1, default_missing_value = "models", value_name = "DIR")]
     model: Option<PathBuf>,
     /// Inference backend for --model.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)), default_value = "auto")]
     backend: BackendChoice,
 }
 
@@ -621,8 +633,8 @@ struct GenDataArgs {
     evaluation: bool,
     /// Incident frame of features and exits: normal (format 2) or the authors'
     /// frame of z alone (format 1, the frame of data/v2 and models up to v6).
-    #[arg(long, value_enum, default_value_t = sss::dataset::Frame::Normal)]
-    frame: sss::dataset::Frame,
+    #[arg(long, value_parser = one_of::<Frame>(Frame::ALL.map(Frame::name)), default_value = "normal")]
+    frame: Frame,
 }
 
 fn gen_data(args: &GenDataArgs) -> Result<()> {
@@ -636,13 +648,10 @@ fn gen_data(args: &GenDataArgs) -> Result<()> {
     if let Some(dir) = &args.meshes {
         sss::dataset::add_mesh_dir(&mut params, dir)?;
         for reason in &params.skipped_meshes {
-            eprintln!("skipped mesh: {reason}");
+            log::warn!("skipped mesh: {reason}");
         }
         if params.meshes.is_empty() {
-            eprintln!(
-                "warning: {}: no usable closed mesh; procedural shapes only",
-                dir.display()
-            );
+            log::warn!("{}: no usable closed mesh; procedural shapes only", dir.display());
         }
     }
     let start = std::time::Instant::now();
@@ -672,7 +681,7 @@ struct BenchInferArgs {
     json: bool,
     /// Measure one backend (auto: ONNX Runtime if its library is found, else
     /// native) instead of both.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)))]
     backend: Option<BackendChoice>,
 }
 
@@ -703,7 +712,7 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
                 let mut both: Vec<Box<dyn sss::inference::BssrdfModel>> = vec![Box::new(NativeBackend::new(&files)?)];
                 match OrtBackend::new(&files, threads) {
                     Ok(ort) => both.push(Box::new(ort)),
-                    Err(e) if threads == 1 => eprintln!("{e}; measuring the native backend only"),
+                    Err(e) if threads == 1 => log::warn!("{e}; measuring the native backend only"),
                     Err(_) => {}
                 }
                 both
@@ -761,6 +770,7 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    sss::init_logging();
     let cli = Cli::parse();
     if let Some(Err(e)) = cli.threads.map(sss::init_threads) {
         eprintln!("error: {e}");

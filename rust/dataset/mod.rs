@@ -37,7 +37,7 @@ pub use shard::{write_manifest, ShardStats};
 
 /// The incident frame that features and exits are written in; the format
 /// version of shards and manifest says which.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Frame {
     /// [`incident_frame`]: x along the descriptor normal's part across z (format 2).
     Normal,
@@ -45,7 +45,27 @@ pub enum Frame {
     Authors,
 }
 
+impl std::str::FromStr for Frame {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Frame::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| format!("unknown frame '{s}'"))
+    }
+}
+
 impl Frame {
+    pub const ALL: [Frame; 2] = [Frame::Normal, Frame::Authors];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Frame::Normal => "normal",
+            Frame::Authors => "authors",
+        }
+    }
+
     /// Format version of shards and manifest written in this frame.
     pub fn version(self) -> u32 {
         match self {
@@ -457,7 +477,7 @@ pub fn generate(params: &GenParams, out: &Path) -> Result<Vec<ShardStats>> {
     write_manifest(out, params, &stats)?;
     if !todo.is_empty() {
         let seconds = start.elapsed().as_secs_f64();
-        eprintln!(
+        log::info!(
             "generated {} shards ({remaining} configs) in {seconds:.1} s: {:.1} configs/s",
             todo.len(),
             remaining as f64 / seconds
@@ -472,10 +492,7 @@ pub fn generate(params: &GenParams, out: &Path) -> Result<Vec<ShardStats>> {
 pub fn add_mesh_dir(params: &mut GenParams, dir: &Path) -> Result<()> {
     let canonical = dir.canonicalize().map_err(|e| Error::io(dir, e))?;
     if !params.evaluation && canonical.file_name().is_some_and(|n| n == "eval") {
-        return Err(Error::Other(format!(
-            "{}: evaluation meshes must never enter a training set",
-            dir.display()
-        )));
+        return Err(Error::file(dir, "evaluation meshes must never enter a training set"));
     }
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| Error::io(dir, e))?

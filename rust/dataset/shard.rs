@@ -121,9 +121,9 @@ impl ShardStats {
     pub fn read(dir: &Path, run: &serde_json::Value) -> Result<Self> {
         let path = dir.join("stats.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let stats: ShardStats = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
+        let stats: ShardStats = serde_json::from_str(&text).map_err(|e| Error::file(&path, e.to_string()))?;
         if u64::from(stats.version) != run["version"] {
-            return Err(Error::parse(
+            return Err(Error::file(
                 &path,
                 format!("shard version {} (this run writes {})", stats.version, run["version"]),
             ));
@@ -149,7 +149,7 @@ impl ShardStats {
                 }
             };
             let changes: Vec<String> = ["seed", "parameters"].iter().flat_map(|k| differ(k)).collect();
-            return Err(Error::parse(
+            return Err(Error::file(
                 dir,
                 format!(
                     "written by a run with other parameters ({}): delete it, or resume with the parameters it was made with",
@@ -177,7 +177,7 @@ impl ShardStats {
 /// the shard was renamed into place (a full disk, an interrupted copy) or
 /// replaced would otherwise be kept by a resume.
 fn check_npy(path: &Path, dtype: &str, shape: &[usize]) -> Result<()> {
-    let bad = |message: String| Error::parse(path, format!("{message}; delete the shard to regenerate it"));
+    let bad = |message: String| Error::file(path, format!("{message}; delete the shard to regenerate it"));
     let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let header = Header::from_reader(&mut file).map_err(|e| bad(format!("unreadable .npy header ({e})")))?;
     if header.type_descriptor.as_string().map(String::as_str) != Some(dtype) {
@@ -206,7 +206,7 @@ fn npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
     path: &Path,
     array: &ndarray::Array<A, D>,
 ) -> Result<()> {
-    ndarray_npy::write_npy(path, array).map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+    ndarray_npy::write_npy(path, array).map_err(|e| Error::file(path, e.to_string()))
 }
 
 fn shape_error(e: ndarray::ShapeError) -> Error {

@@ -141,7 +141,6 @@ pub fn run(cell: &Cell, spp: u32, model: &Path, threads: usize) -> Result<Agreem
             backend: BackendChoice::Native,
             threads,
             progress: false,
-            quiet: true,
         };
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;

@@ -428,7 +428,6 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
             backend: BackendChoice::Native,
             threads: 1,
             progress: false,
-            quiet: true,
         };
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;

@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 pub fn load_mesh(path: &Path) -> Result<TriangleMesh> {
     // tobj says only "open file failed" for a missing file.
     if std::fs::metadata(path).map_err(|e| Error::io(path, e))?.is_dir() {
-        return Err(Error::parse(path, "a folder, not a mesh file"));
+        return Err(Error::file(path, "a folder, not a mesh file"));
     }
     let extension = path
         .extension()
@@ -28,14 +28,14 @@ pub fn load_mesh(path: &Path) -> Result<TriangleMesh> {
         "obj" => load_obj(path)?,
         "gltf" | "glb" => load_gltf(path)?,
         _ => {
-            return Err(Error::parse(
+            return Err(Error::file(
                 path,
                 "unsupported mesh format (expected .obj, .gltf or .glb)",
             ))
         }
     };
     if mesh.dropped_degenerate > 0 {
-        eprintln!(
+        log::warn!(
             "{}: dropped {} degenerate triangles",
             path.display(),
             mesh.dropped_degenerate
@@ -66,7 +66,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
     };
     // Materials are not used: no .mtl file is opened.
     let (models, _) = tobj::load_obj_buf(&mut text.as_bytes(), &options, |_| Err(tobj::LoadError::OpenFileFailed))
-        .map_err(|e| Error::parse(path, e.to_string()))?;
+        .map_err(|e| Error::file(path, e.to_string()))?;
     let positions = obj_positions(path, &text)?;
     let mut first_at: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
     for (i, p) in positions.iter().enumerate().rev() {
@@ -84,7 +84,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
                 first_at
                     .get(&[p[0], p[1], p[2]].map(f32::to_bits))
                     .copied()
-                    .ok_or_else(|| Error::parse(path, "a face uses a position that no `v` line holds"))
+                    .ok_or_else(|| Error::file(path, "a face uses a position that no `v` line holds"))
             })
             .collect::<Result<Vec<u32>>>()?;
         indices.extend(
@@ -102,7 +102,7 @@ pub fn load_obj(path: &Path) -> Result<TriangleMesh> {
         }
     }
     if indices.is_empty() {
-        return Err(Error::parse(path, "no triangles"));
+        return Err(Error::file(path, "no triangles"));
     }
     let normals = all_have_normals.then(|| file_normals.into_iter().map(|n| n.unwrap_or(Vec3::ZERO)).collect());
     let mut mesh = TriangleMesh::new(name_of(path), positions, indices, normals)?;
@@ -130,7 +130,7 @@ fn obj_positions(path: &Path, text: &str) -> Result<Vec<Vec3>> {
         let p = match values[..] {
             [x, y, z, w] => Vec3::new(x / w, y / w, z / w),
             [x, y, z] | [x, y, z, _, _, _] => Vec3::new(x, y, z),
-            _ => return Err(Error::parse(path, format!("unreadable `v` line '{line}'"))),
+            _ => return Err(Error::file(path, format!("unreadable `v` line '{line}'"))),
         };
         positions.push(p);
     }
@@ -154,7 +154,7 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
         }
     }
     if indices.is_empty() {
-        return Err(Error::parse(path, "no triangles in the scene"));
+        return Err(Error::file(path, "no triangles in the scene"));
     }
     TriangleMesh::new(name_of(path), positions, indices, Some(normals))
 }
@@ -162,7 +162,7 @@ pub fn load_gltf(path: &Path) -> Result<TriangleMesh> {
 /// A glTF document and its buffers. Images are not decoded (no loader here uses
 /// textures), and a buffer that cannot be read is named by its URI.
 pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>)> {
-    let parse = |e: gltf::Error| Error::parse(path, e.to_string());
+    let parse = |e: gltf::Error| Error::file(path, e.to_string());
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     check_glb_length(path, &bytes)?;
     let gltf::Gltf { document, mut blob } = gltf::Gltf::from_slice_without_validation(&bytes).map_err(parse)?;
@@ -176,9 +176,9 @@ pub fn import_gltf(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Dat
             _ => format!("buffer {}", buffer.index()),
         };
         let data = gltf::buffer::Data::from_source_and_blob(buffer.source(), Some(base), &mut blob)
-            .map_err(|e| Error::parse(path, format!("{name}: {e}")))?;
+            .map_err(|e| Error::file(path, format!("{name}: {e}")))?;
         if data.len() < buffer.length() {
-            return Err(Error::parse(
+            return Err(Error::file(
                 path,
                 format!(
                     "{name}: {} bytes, but the file declares {}",
@@ -202,14 +202,14 @@ fn check_glb_length(path: &Path, bytes: &[u8]) -> Result<()> {
     let declared = bytes.get(8..12).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes);
     match declared {
         Some(declared) if declared as usize <= bytes.len() => Ok(()),
-        Some(declared) => Err(Error::parse(
+        Some(declared) => Err(Error::file(
             path,
             format!(
                 "truncated binary glTF: its header declares {declared} bytes, the file has {}",
                 bytes.len()
             ),
         )),
-        None => Err(Error::parse(
+        None => Err(Error::file(
             path,
             format!(
                 "truncated binary glTF: {} bytes, shorter than its 12-byte header",
@@ -228,7 +228,7 @@ fn check_position_accessors(path: &Path, root: &gltf::json::Root) -> Result<()> 
         for (p, primitive) in mesh.primitives.iter().enumerate() {
             if let Some(index) = primitive.attributes.get(&position) {
                 if index.value() >= root.accessors.len() {
-                    return Err(Error::parse(
+                    return Err(Error::file(
                         path,
                         format!(
                             "invalid glTF: meshes[{m}].primitives[{p}].attributes.POSITION: accessor {} \
@@ -249,7 +249,7 @@ pub fn default_scene<'a>(path: &Path, document: &'a gltf::Document) -> Result<gl
     document
         .default_scene()
         .or_else(|| document.scenes().next())
-        .ok_or_else(|| Error::parse(path, "no scene"))
+        .ok_or_else(|| Error::file(path, "no scene"))
 }
 
 /// Every node of `scene` with its world transform, depth first in file order
@@ -263,7 +263,7 @@ pub fn world_nodes<'a>(path: &Path, scene: &gltf::Scene<'a>) -> Result<Vec<(gltf
     stack.reverse();
     while let Some((node, parent)) = stack.pop() {
         if !reached.insert(node.index()) {
-            return Err(Error::parse(
+            return Err(Error::file(
                 path,
                 format!(
                     "node {} is reached twice from the scene's roots (a cycle or a node with two parents; \
@@ -303,14 +303,14 @@ pub fn world_triangles(
         .name()
         .map_or_else(|| format!("mesh {}", mesh.index()), |n| format!("mesh '{n}'"));
     if primitive.mode() != gltf::mesh::Mode::Triangles {
-        return Err(Error::parse(
+        return Err(Error::file(
             path,
             format!("{mesh_name}: only triangle primitives are supported"),
         ));
     }
     let float3 = [(DataType::F32, Dimensions::Vec3)];
     let Some(position) = primitive.get(&gltf::Semantic::Positions) else {
-        return Err(Error::parse(path, format!("{mesh_name}: primitive without POSITION")));
+        return Err(Error::file(path, format!("{mesh_name}: primitive without POSITION")));
     };
     let at = |what: &str| format!("{mesh_name}: {what}");
     check_accessor(path, &at("POSITION"), &position, buffers, &float3)?;
@@ -323,7 +323,7 @@ pub fn world_triangles(
     }
     let reader = primitive.reader(|b| Some(&buffers[b.index()]));
     let Some(p) = reader.read_positions() else {
-        return Err(Error::parse(path, at("POSITION could not be read")));
+        return Err(Error::file(path, at("POSITION could not be read")));
     };
     let positions: Vec<Vec3> = p.map(|p| world_from_node.transform_point3(Vec3::from(p))).collect();
     let normal_matrix = world_from_node.inverse().transpose();
@@ -336,7 +336,7 @@ pub fn world_triangles(
         None => (0..positions.len() as u32).collect(),
     };
     if !local.len().is_multiple_of(3) {
-        return Err(Error::parse(
+        return Err(Error::file(
             path,
             format!("{mesh_name}: index count is not a multiple of 3"),
         ));
@@ -366,7 +366,7 @@ fn check_accessor(
     allowed: &[(DataType, Dimensions)],
 ) -> Result<()> {
     let fail = |problem: String| {
-        Err(Error::parse(
+        Err(Error::file(
             path,
             format!("{what} (accessor {}): {problem}", accessor.index()),
         ))

@@ -281,8 +281,19 @@ impl BssrdfModel for OrtBackend {
     }
 }
 
+impl std::str::FromStr for BackendChoice {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        BackendChoice::ALL
+            .into_iter()
+            .find(|b| b.name() == s)
+            .ok_or_else(|| format!("unknown backend '{s}'"))
+    }
+}
+
 /// Which backend to run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BackendChoice {
     /// ONNX Runtime when its library is found, else native (saying so once).
     Auto,
@@ -291,6 +302,16 @@ pub enum BackendChoice {
 }
 
 impl BackendChoice {
+    pub const ALL: [BackendChoice; 3] = [BackendChoice::Auto, BackendChoice::Onnx, BackendChoice::Native];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendChoice::Auto => "auto",
+            BackendChoice::Onnx => "onnx",
+            BackendChoice::Native => "native",
+        }
+    }
+
     /// Auto becomes Onnx when the library is found, else Native, saying so in
     /// one line; the others stay as they are.
     pub fn resolve(self) -> BackendChoice {
@@ -298,7 +319,7 @@ impl BackendChoice {
             BackendChoice::Auto => match onnx_runtime::find_library() {
                 Ok(_) => BackendChoice::Onnx,
                 Err(e) => {
-                    eprintln!("{e}; using the native backend");
+                    log::warn!("{e}; using the native backend");
                     BackendChoice::Native
                 }
             },

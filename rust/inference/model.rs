@@ -172,8 +172,8 @@ impl ModelFiles {
     pub fn open(dir: &Path) -> Result<Self> {
         let path = dir.join("model.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let metadata: Metadata = serde_json::from_str(&text).map_err(|e| Error::parse(&path, e.to_string()))?;
-        let mismatch = |what: String| Err(Error::parse(&path, what));
+        let metadata: Metadata = serde_json::from_str(&text).map_err(|e| Error::file(&path, e.to_string()))?;
+        let mismatch = |what: String| Err(Error::file(&path, what));
         if metadata.format != "learned-sss model" {
             return mismatch(format!("format '{}' is not a learned-sss model", metadata.format));
         }
@@ -256,7 +256,7 @@ impl ModelFiles {
         if let (Some(path), Some(s)) = (&scale_path, self.metadata.scale) {
             // The graph clips for ONNX Runtime, model.json's bound for the native backend: one number.
             if scale.clips != [[-s.bound, s.bound]] {
-                return Err(Error::parse(
+                return Err(Error::file(
                     path,
                     format!(
                         "the graph clips log_scale to {:?}; model.json's scale.bound is {}",
@@ -274,7 +274,7 @@ impl ModelFiles {
         let get = |graph: &str, name: &str| -> Result<&Tensor> {
             let (map, path) = tensors(graph);
             map.get(name).ok_or_else(|| {
-                Error::parse(
+                Error::file(
                     path,
                     format!("no float initializer named '{name}' (model.json names it)"),
                 )
@@ -287,7 +287,7 @@ impl ModelFiles {
                 let (w, b) = (get(&n.graph, &l.weight)?, get(&n.graph, &l.bias)?);
                 let (_, path) = tensors(&n.graph);
                 if w.dims.len() != 2 || w.dims[0] != width || b.dims != [w.dims[1]] {
-                    return Err(Error::parse(
+                    return Err(Error::file(
                         path,
                         format!(
                             "'{}' has shape {:?} and '{}' {:?}; expected [{width}, out] and [out]",
@@ -299,7 +299,7 @@ impl ModelFiles {
                 // would even hide it.
                 for (name, t) in [(&l.weight, w), (&l.bias, b)] {
                     if let Some(i) = t.data.iter().position(|x| !x.is_finite()) {
-                        return Err(Error::parse(
+                        return Err(Error::file(
                             path,
                             format!("'{name}' holds a non-finite value ({} at element {i})", t.data[i]),
                         ));
@@ -315,7 +315,7 @@ impl ModelFiles {
                         "sigmoid" => Activation::Sigmoid,
                         "linear" => Activation::Identity,
                         other => {
-                            return Err(Error::parse(
+                            return Err(Error::file(
                                 self.dir.join("model.json"),
                                 format!("unknown activation '{other}'"),
                             ))
@@ -325,7 +325,7 @@ impl ModelFiles {
                 width = w.dims[1];
             }
             if width != outputs || layers.is_empty() {
-                return Err(Error::parse(
+                return Err(Error::file(
                     self.dir.join("model.json"),
                     format!("a network ends at width {width}, expected {outputs}"),
                 ));
@@ -339,7 +339,7 @@ impl ModelFiles {
                 Ok(t)
             } else {
                 let (_, path) = tensors(graph);
-                Err(Error::parse(
+                Err(Error::file(
                     path,
                     format!("'{name}' has shape {:?}; expected [{len}]", t.dims),
                 ))

@@ -20,7 +20,7 @@ pub fn find_library() -> Result<PathBuf> {
         return if path.is_file() {
             Ok(path)
         } else {
-            Err(Error::Other(format!("ORT_DYLIB_PATH={} is not a file", path.display())))
+            Err(Error::file(path, "ORT_DYLIB_PATH names no file"))
         };
     }
     let mut roots: Vec<PathBuf> = std::env::current_exe()
@@ -76,7 +76,7 @@ pub struct OrtGraph {
 }
 
 fn ort_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Other(format!("{}: ONNX Runtime: {e}", path.display()))
+    Error::file(path, format!("ONNX Runtime: {e}"))
 }
 
 impl OrtGraph {
@@ -130,13 +130,13 @@ impl OrtGraph {
         for (name, destination, width) in outputs.iter_mut() {
             let value = results
                 .get(*name)
-                .ok_or_else(|| Error::Other(format!("{}: no output named '{name}'", path.display())))?;
+                .ok_or_else(|| Error::file(&path, format!("no output named '{name}'")))?;
             let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| ort_error(&path, e))?;
             if data.len() != rows * *width {
-                return Err(Error::Other(format!(
-                    "{}: output '{name}' has shape {shape:?}, expected [{rows}, {width}]",
-                    path.display()
-                )));
+                return Err(Error::file(
+                    &path,
+                    format!("output '{name}' has shape {shape:?}, expected [{rows}, {width}]"),
+                ));
             }
             destination[..rows * *width].copy_from_slice(data);
         }

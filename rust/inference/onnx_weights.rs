@@ -32,7 +32,7 @@ pub struct OnnxGraph {
 
 pub fn read_graph(path: &Path) -> Result<OnnxGraph> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_model(&bytes).map_err(|message| Error::parse(path, format!("not a readable ONNX model: {message}")))
+    parse_model(&bytes).map_err(|message| Error::file(path, format!("not a readable ONNX model: {message}")))
 }
 
 /// Protobuf wire format reader over a byte slice.

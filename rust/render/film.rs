@@ -79,7 +79,7 @@ impl Film {
                 let p = pixels[y * self.width as usize + x];
                 (p.x, p.y, p.z)
             })
-            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+            .map_err(|e| Error::file(path, e.to_string()))
         })
     }
 
@@ -99,7 +99,7 @@ impl Film {
                 image::ColorType::Rgb8,
                 image::ImageFormat::Png,
             )
-            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))
+            .map_err(|e| Error::file(path, e.to_string()))
         })
     }
 }
@@ -119,7 +119,7 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<Vec3>)> {
             pixels[position.y() * *width + position.x()] = Vec3::new(r, g, b);
         },
     )
-    .map_err(|e| crate::Error::Other(format!("{}: {e}", path.display())))?;
+    .map_err(|e| crate::Error::file(path, e.to_string()))?;
     let size = image.layer_data.size;
     let (_, pixels) = image.layer_data.channel_data.pixels;
     Ok((size.width() as u32, size.height() as u32, pixels))

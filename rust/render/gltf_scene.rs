@@ -88,10 +88,10 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
             let name = object_name(node, &mesh, primitive.index());
             let t = world_triangles(path, &mesh, &primitive, &buffers, *world_from_node)?;
             let mesh = TriangleMesh::new(name.clone(), t.positions, t.indices, Some(t.normals))
-                .map_err(|e| Error::parse(path, e.to_string()))?;
+                .map_err(|e| Error::file(path, e.to_string()))?;
             if mesh.dropped_degenerate > 0 {
-                eprintln!(
-                    "warning: {}: mesh '{name}': dropped {} degenerate triangles",
+                log::warn!(
+                    "{}: mesh '{name}': dropped {} degenerate triangles",
                     path.display(),
                     mesh.dropped_degenerate
                 );
@@ -112,7 +112,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
         || environment.as_ref().is_some_and(emits_light)
         || punctual_lights.iter().any(|&l| power(l).max_element() > 0.0);
     if !emits {
-        return Err(Error::parse(
+        return Err(Error::file(
             path,
             "nothing emits light (no emissive material on any mesh, no environment, no punctual light)",
         ));
@@ -190,7 +190,7 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
     let name = m
         .name()
         .map_or_else(|| format!("material{}", m.index().unwrap_or(0)), str::to_owned);
-    let fail = |message: String| Error::parse(path, format!("material '{name}': {message}"));
+    let fail = |message: String| Error::file(path, format!("material '{name}': {message}"));
     let pbr = m.pbr_metallic_roughness();
     if pbr.base_color_texture().is_some()
         || pbr.metallic_roughness_texture().is_some()
@@ -198,8 +198,8 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
         || m.occlusion_texture().is_some()
         || m.emissive_texture().is_some()
     {
-        eprintln!(
-            "warning: {}: material '{name}': textures are ignored (factors only)",
+        log::warn!(
+            "{}: material '{name}': textures are ignored (factors only)",
             path.display()
         );
     }
@@ -215,8 +215,8 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
             return Err(fail(format!("ior = {ior}: expected a finite value > 0")));
         }
         if m.volume().is_some_and(|v| v.attenuation_distance().is_finite()) {
-            eprintln!(
-                "warning: {}: material '{name}': volume absorption without KHR_materials_volume_scatter \
+            log::warn!(
+                "{}: material '{name}': volume absorption without KHR_materials_volume_scatter \
                  is ignored (clear glass)",
                 path.display()
             );
@@ -324,9 +324,9 @@ fn closed_outward(path: &Path, mesh: TriangleMesh, material: &str, options: &Loa
             mesh.name, t.boundary_edges, t.non_manifold_edges, t.inconsistent_edges
         );
         if !options.allow_open_sss {
-            return Err(Error::parse(path, message));
+            return Err(Error::file(path, message));
         }
-        eprintln!("warning: {}: {message}; kept (allow_open_sss)", path.display());
+        log::warn!("{}: {message}; kept (allow_open_sss)", path.display());
         return Ok(mesh);
     }
     let volume: f64 = (0..mesh.indices.len())
@@ -337,7 +337,7 @@ fn closed_outward(path: &Path, mesh: TriangleMesh, material: &str, options: &Loa
         .sum();
     let (lo, hi) = mesh.bounds();
     if volume.abs() <= 1e-9 * f64::from((hi - lo).max_element()).powi(3) {
-        return Err(Error::parse(
+        return Err(Error::file(
             path,
             format!("mesh '{}' (subsurface) encloses no volume", mesh.name),
         ));
@@ -345,8 +345,8 @@ fn closed_outward(path: &Path, mesh: TriangleMesh, material: &str, options: &Loa
     if volume > 0.0 {
         return Ok(mesh);
     }
-    eprintln!(
-        "warning: {}: mesh '{}' is wound inward; flipped it (and its normals) outward",
+    log::warn!(
+        "{}: mesh '{}' is wound inward; flipped it (and its normals) outward",
         path.display(),
         mesh.name
     );
@@ -366,7 +366,7 @@ fn camera(path: &Path, nodes: &[(gltf::Node, Mat4)]) -> Result<Camera> {
             gltf::camera::Projection::Orthographic(_) => None,
         });
     let Some((node, world_from_node, yfov, aspect_ratio)) = perspective else {
-        return Err(Error::parse(
+        return Err(Error::file(
             path,
             if nodes.iter().any(|(n, _)| n.camera().is_some()) {
                 "only orthographic cameras, which are not supported: add a perspective camera"
@@ -379,7 +379,7 @@ fn camera(path: &Path, nodes: &[(gltf::Node, Mat4)]) -> Result<Camera> {
         let name = node
             .name()
             .map_or_else(|| format!("node{}", node.index()), str::to_owned);
-        Error::parse(path, format!("camera node '{name}': {message}"))
+        Error::file(path, format!("camera node '{name}': {message}"))
     };
     if !(yfov > 0.0 && yfov < std::f32::consts::PI) {
         return Err(fail(format!("yfov = {yfov}: expected radians in (0, pi)")));
@@ -405,7 +405,7 @@ fn punctual_lights(path: &Path, nodes: &[(gltf::Node, Mat4)]) -> Result<Vec<Punc
         let name = light
             .name()
             .map_or_else(|| format!("light{}", light.index()), str::to_owned);
-        let fail = |message: String| Error::parse(path, format!("light '{name}': {message}"));
+        let fail = |message: String| Error::file(path, format!("light '{name}': {message}"));
         let (intensity, color) = (light.intensity(), Vec3::from(light.color()));
         if !(intensity.is_finite() && intensity >= 0.0) {
             return Err(fail(format!("intensity = {intensity}: expected a finite value >= 0")));
@@ -464,13 +464,13 @@ struct EnvironmentExtras {
 fn environment(path: &Path, document: &gltf::Document, scene: &gltf::Scene) -> Result<Option<Environment>> {
     let entry = |extras: &gltf::json::Extras| -> Result<Option<Value>> {
         let Some(raw) = extras else { return Ok(None) };
-        let value: Value = serde_json::from_str(raw.get()).map_err(|e| Error::parse(path, format!("extras: {e}")))?;
+        let value: Value = serde_json::from_str(raw.get()).map_err(|e| Error::file(path, format!("extras: {e}")))?;
         Ok(value.get("environment").cloned())
     };
     let Some(value) = entry(scene.extras())?.or(entry(&document.as_json().asset.extras)?) else {
         return Ok(None);
     };
-    let fail = |message: String| Error::parse(path, format!("environment: {message}"));
+    let fail = |message: String| Error::file(path, format!("environment: {message}"));
     let spec: EnvironmentExtras = serde_json::from_value(value).map_err(|e| fail(e.to_string()))?;
     match (spec.color, spec.map) {
         (Some(color), None) => {
@@ -510,26 +510,26 @@ fn read_radiance_map(path: &Path) -> Result<(usize, usize, Vec<Vec3>)> {
                     texels[at.y() * *width + at.x()] = Vec3::new(r, g, b);
                 },
             )
-            .map_err(|e| Error::parse(path, e.to_string()))?;
+            .map_err(|e| Error::file(path, e.to_string()))?;
             let size = image.layer_data.size;
             (size.width(), size.height(), image.layer_data.channel_data.pixels.1)
         }
         Some("hdr") => {
             let image = image::open(path)
-                .map_err(|e| Error::parse(path, e.to_string()))?
+                .map_err(|e| Error::file(path, e.to_string()))?
                 .into_rgb32f();
             let texels = image.pixels().map(|p| Vec3::from(p.0)).collect();
             (image.width() as usize, image.height() as usize, texels)
         }
         _ => {
-            return Err(Error::parse(
+            return Err(Error::file(
                 path,
                 "unsupported environment map format (expected .exr or .hdr)",
             ))
         }
     };
     if let Some(i) = texels.iter().position(|t| !(t.is_finite() && t.min_element() >= 0.0)) {
-        return Err(Error::parse(
+        return Err(Error::file(
             path,
             format!(
                 "texel ({}, {}) has radiance {}: expected finite values >= 0",

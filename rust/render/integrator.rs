@@ -59,8 +59,6 @@ pub struct RenderOptions {
     /// Threads of the ONNX Runtime backend (rayon's pool is the caller's).
     pub threads: usize,
     pub progress: bool,
-    /// No warnings on stderr: for sweeps that count what they would say.
-    pub quiet: bool,
 }
 
 /// What a render cost and what happened in it.
@@ -163,7 +161,7 @@ impl<'a> Renderer<'a> {
         let start = Instant::now();
         let geometry = SceneGeometry::new(scene);
         let lights = Lights::new(scene, &geometry);
-        let mut subsurface = Subsurface::new(scene, options.method, options.seed, options.quiet)?;
+        let mut subsurface = Subsurface::new(scene, options.method, options.seed)?;
         let model = if options.method == Method::Learned && !subsurface.is_empty() {
             let files = ModelFiles::open(&options.model)?;
             subsurface.set_training_range(files.training_range(TRAINING_SIGMAS));

@@ -38,7 +38,7 @@ use crate::volpath::walk::WalkMedium;
 use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
 
 /// How subsurface transport is computed for every SSS material of a render.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
     Learned,
     Volpath,
@@ -66,6 +66,17 @@ impl Method {
     /// Whether the method needs the per-vertex polynomial descriptors.
     pub fn needs_descriptors(self) -> bool {
         matches!(self, Method::Learned | Method::VolpathPoly)
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| format!("unknown method '{s}'"))
     }
 }
 
@@ -130,8 +141,6 @@ pub struct Subsurface {
     /// Materials whose g or eta the model sees clamped to its training range
     /// (`learned` only), each named once.
     pub clamped: Vec<String>,
-    /// No warnings on stderr ([`Subsurface::new`]).
-    quiet: bool,
     /// Per feature, the range the model was trained on (`learned` only; see
     /// [`Subsurface::set_training_range`]).
     training_range: Option<Vec<(f32, f32)>>,
@@ -197,9 +206,9 @@ impl Subsurface {
     /// Prepares every subsurface object of `scene` for `method`: media per
     /// channel and, for the methods that need them, the descriptor precompute.
     /// Objects of other materials get nothing.
-    /// `quiet` keeps its warnings off stderr, for callers that count what they
-    /// say instead (`clamped`, `precompute_stats`, `SssStats::clamped_features`).
-    pub fn new(scene: &Scene, method: Method, seed: u64, quiet: bool) -> Result<Self> {
+    /// Warnings go to the `log` facade, once per material; `clamped`,
+    /// `precompute_stats` and `SssStats::clamped_features` count the same.
+    pub fn new(scene: &Scene, method: Method, seed: u64) -> Result<Self> {
         let mut objects = Vec::with_capacity(scene.objects.len());
         let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
@@ -212,8 +221,7 @@ impl Subsurface {
                 objects.push(None);
                 continue;
             };
-            let context =
-                |e: Error| Error::Other(format!("{}: material '{}': {e}", scene.source.display(), material.name));
+            let context = |e: Error| Error::file(&scene.source, format!("material '{}': {e}", material.name));
             let count = if medium.is_monochrome() { 1 } else { 3 };
             let clamped_g = medium.g.clamp(G_RANGE.0, G_RANGE.1);
             let clamped_eta = medium.eta.clamp(ETA_RANGE.0, ETA_RANGE.1);
@@ -223,13 +231,13 @@ impl Subsurface {
             {
                 warned[object.material] = true;
                 clamped.push(material.name.clone());
-                if !quiet {
-                    eprintln!(
-                        "warning: material '{}': g = {}, eta = {} outside the model's training range \
-                         (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
-                        material.name, medium.g, medium.eta
-                    );
-                }
+                log::warn!(
+                    "material '{}': g = {}, eta = {} outside the model's training range \
+                     (g in [0, 0.95], eta in [1, 1.5]); clamped to g = {clamped_g}, eta = {clamped_eta}",
+                    material.name,
+                    medium.g,
+                    medium.eta
+                );
             }
             let mut channels = Vec::with_capacity(count);
             for c in 0..count {
@@ -242,12 +250,9 @@ impl Subsurface {
                 let descriptors = if method.needs_descriptors() {
                     let descriptors = EntryFits::new(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
                     if let Some(warning) = descriptors.stats().extent_warning() {
-                        if !quiet && !fit_warned[object.material] {
+                        if !fit_warned[object.material] {
                             fit_warned[object.material] = true;
-                            eprintln!(
-                                "warning: material '{}', mesh {}: {warning}",
-                                material.name, object.mesh.name
-                            );
+                            log::warn!("material '{}', mesh {}: {warning}", material.name, object.mesh.name);
                         }
                     }
                     Some(descriptors)
@@ -280,7 +285,6 @@ impl Subsurface {
             method,
             objects,
             clamped,
-            quiet,
             training_range: None,
         })
     }
@@ -434,9 +438,9 @@ impl Subsurface {
         for (q, _) in queries.iter().zip(&answers.clamped).filter(|(_, &clamped)| clamped) {
             stats.clamped_features += 1;
             let object = self.channel(q).0;
-            if !self.quiet && !object.warned.swap(true, Ordering::Relaxed) {
-                eprintln!(
-                    "warning: material '{}': descriptor coefficients beyond the model's training \
+            if !object.warned.swap(true, Ordering::Relaxed) {
+                log::warn!(
+                    "material '{}': descriptor coefficients beyond the model's training \
                      range (mean +/- {TRAINING_SIGMAS} std); clamped",
                     object.material
                 );

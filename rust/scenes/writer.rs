@@ -277,15 +277,9 @@ impl SceneBuilder {
         let bin_path = path.with_extension("bin");
         let uri = match (path.extension(), bin_path.file_name().and_then(|n| n.to_str())) {
             (Some(e), Some(uri)) if e == "gltf" => uri.to_owned(),
-            _ => {
-                return Err(Error::parse(
-                    path,
-                    "a scene is written as <name>.gltf with a UTF-8 name",
-                ))
-            }
+            _ => return Err(Error::file(path, "a scene is written as <name>.gltf with a UTF-8 name")),
         };
-        let json =
-            serde_json::to_string_pretty(&self.root(&uri)).map_err(|e| Error::parse(path, e.to_string()))? + "\n";
+        let json = serde_json::to_string_pretty(&self.root(&uri)).map_err(|e| Error::file(path, e.to_string()))? + "\n";
         write_atomically(path, |gltf_tmp| {
             std::fs::write(gltf_tmp, json).map_err(|e| Error::io(gltf_tmp, e))?;
             write_atomically(&bin_path, |bin_tmp| {
