@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # Every (method, backend) the evaluation compares; backends matter only for learned.
 METHODS = [
+    ("auto", "native"),
     ("learned", "native"),
     ("learned", "onnx"),
     ("volpath", "native"),

@@ -16,19 +16,7 @@ fn model_dir() -> PathBuf {
 }
 
 fn options(method: Method, spp: u32, size: u32) -> RenderOptions {
-    RenderOptions {
-        width: size,
-        height: size,
-        spp: Some(spp),
-        time_budget: None,
-        max_depth: 64,
-        seed: 7,
-        method,
-        model: model_dir(),
-        backend: BackendChoice::Native,
-        threads: 1,
-        progress: false,
-    }
+    RenderOptions::fixed(method, [size; 2], spp, 7, &model_dir())
 }
 
 /// A camera at distance 4 on +z looking at the origin, framing a unit sphere.

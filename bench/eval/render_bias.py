@@ -5,8 +5,8 @@
 The reference is error_time.py's (volpath in seeded chunks of 256 spp, cached
 under out/eval/<scene>/; rendered here first where missing, with
 --reference-spp). Each model renders the scene twice, --spp each, seeds 21
-and 22 (native backend), and so does volpath-poly, the model's training
-target; these renders are cached under out/eval/<scene>/bias/ by method,
+and 22 (native backend), and so do `auto` with the first model and
+volpath-poly, the model's training target; these renders are cached under out/eval/<scene>/bias/ by method,
 model metadata, resolution, spp and seed (`--fresh` re-renders them, e.g.
 after a renderer change). Per pixel and channel, a method's squared bias is
 
@@ -122,12 +122,15 @@ def main() -> None:
         steps = json.loads(text).get("training", {}).get("steps")
         args = ["--sss", "learned", "--backend", "native", "--model", str(model)]
         models.append((str(model), steps, two_renders(f"learned-{tag}", args)))
+    auto = two_renders(f"auto-{models[0][0].replace('/', '_')}", ["--sss", "auto", "--backend", "native",
+                                                                   "--model", str(a.models[0])])
 
     rows = [("volpath (control: 2 reference chunks against the others)", "volpath",
              squared_bias(chunks[-2:], chunks[:-2]), scale_of(chunks[:-2])),
             ("volpath-poly (PT [poly], the model's training target)", "volpath", squared_bias(poly, chunks), scale)]
     for name, _, parts in models:
         rows.append((f"learned, {name}", "volpath", squared_bias(parts, chunks), scale))
+    rows.append((f"auto, {models[0][0]}", "volpath", squared_bias(auto, chunks), scale))
     for name, _, parts in models:
         rows.append((f"learned, {name}", "volpath-poly", squared_distance(parts, poly), scale))
     (first, _, first_parts), others = models[0], models[1:]

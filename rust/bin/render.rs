@@ -38,8 +38,9 @@ struct Cli {
     /// Image size; the height defaults to the camera's aspect ratio.
     #[arg(long, num_args = 1..=2, value_names = ["W", "H"], default_values_t = [400])]
     res: Vec<u32>,
-    /// Subsurface method for every SSS material.
-    #[arg(long, value_parser = one_of::<Method>(Method::ALL.map(Method::name)), default_value = "learned")]
+    /// Subsurface method for every SSS material (auto: per query, the learned model where it is
+    /// in its domain and cheaper than the walk, else volpath)
+    #[arg(long, value_parser = one_of::<Method>(Method::ALL.map(Method::name)), default_value = "auto")]
     sss: Method,
     /// Inference backend of the learned model (auto: ONNX Runtime when its
     /// library is found, else native).
@@ -157,6 +158,8 @@ fn run(cli: Cli) -> Result<()> {
             "walk_failures": stats.sss.walk_failures,
             "non_finite": stats.sss.non_finite,
             "clamped_features": stats.sss.clamped_features,
+            "auto_learned_share": stats.sss.learned_share(),
+            "choice_seconds": seconds(stats.sss.choice),
             "exr": exr,
         });
         println!("{json}");

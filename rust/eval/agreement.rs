@@ -1,4 +1,4 @@
-//! Agreement suite: the learned BSSRDF and PT [poly] against the volumetric
+//! Agreement suite: the learned BSSRDF, `auto` and PT [poly] against the volumetric
 //! walk inside the mesh, cell by cell, in the white furnace of the stress
 //! suite ([`crate::eval::stress::Cell::scene`]).
 //!
@@ -17,11 +17,11 @@ use serde::Serialize;
 
 use crate::error::Result;
 use crate::eval::stress::{Cell, Solid, IMAGE};
-use crate::inference::BackendChoice;
+use crate::geometry::TriangleMesh;
 use crate::render::{Method, RenderOptions, Renderer};
 
 /// The methods compared with `volpath`, and `volpath` itself first.
-pub const METHODS: [Method; 3] = [Method::Volpath, Method::VolpathPoly, Method::Learned];
+pub const METHODS: [Method; 4] = [Method::Volpath, Method::VolpathPoly, Method::Learned, Method::Auto];
 
 /// One cell of the suite: a stress cell with a tessellation.
 #[derive(Clone, Debug, Serialize)]
@@ -108,10 +108,8 @@ pub fn suite(reduced: bool) -> Vec<Cell> {
     cells
 }
 
-/// Mean edge length of `cell`'s mesh over its kernel size sigma_n.
-fn edge_sigma_n(cell: &Cell) -> Result<f64> {
-    let scene = cell.scene()?;
-    let mesh = &scene.objects[0].mesh;
+/// Mean edge length of `cell`'s `mesh` over its kernel size sigma_n.
+fn edge_sigma_n(cell: &Cell, mesh: &TriangleMesh) -> Result<f64> {
     let total: f64 = (0..mesh.indices.len())
         .map(|f| {
             let [a, b, c] = mesh.triangle(f);
@@ -130,17 +128,8 @@ pub fn run(cell: &Cell, spp: u32, model: &Path, threads: usize) -> Result<Agreem
     for method in METHODS {
         let start = Instant::now();
         let options = RenderOptions {
-            width: IMAGE,
-            height: IMAGE,
-            spp: Some(spp),
-            time_budget: None,
-            max_depth: 64,
-            seed: 11,
-            method,
-            model: model.to_path_buf(),
-            backend: BackendChoice::Native,
             threads,
-            progress: false,
+            ..RenderOptions::fixed(method, [IMAGE; 2], spp, 11, model)
         };
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;
@@ -163,7 +152,7 @@ pub fn run(cell: &Cell, spp: u32, model: &Path, threads: usize) -> Result<Agreem
     Ok(AgreementReport {
         cell: AgreementCell {
             cell: cell.clone(),
-            edge_sigma_n: edge_sigma_n(cell)?,
+            edge_sigma_n: edge_sigma_n(cell, &scene.objects[0].mesh)?,
         },
         means,
     })
@@ -178,8 +167,8 @@ pub fn markdown(reports: &[AgreementReport]) -> String {
          are of the image mean, relative to volpath, +- one standard error.\n\n"
     );
     out +=
-        "| cell | shape | resolution | edge / sigma_n | albedo | g | eta | spp | volpath | volpath-poly | learned |\n";
-    out += "|---|---|---|---|---|---|---|---|---|---|---|\n";
+        "| cell | shape | resolution | edge / sigma_n | albedo | g | eta | spp | volpath | volpath-poly | learned | auto |\n";
+    out += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for r in reports {
         let c = &r.cell.cell;
         let volpath = &r.means[0];
@@ -188,7 +177,7 @@ pub fn markdown(reports: &[AgreementReport]) -> String {
                 .map_or("-".into(), |(d, se)| format!("{:+.1}% +- {:.1}", 100.0 * d, 100.0 * se))
         };
         out += &format!(
-            "| {} | {} | {} | {:.2} | {} | {} | {} | {} | {:.4} +- {:.4} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} | {} | {} | {} | {} | {:.4} +- {:.4} | {} | {} | {} |\n",
             c.label,
             c.shape.name(),
             c.resolution.unwrap_or(0),
@@ -201,6 +190,7 @@ pub fn markdown(reports: &[AgreementReport]) -> String {
             volpath.se,
             dev(Method::VolpathPoly),
             dev(Method::Learned),
+            dev(Method::Auto),
         );
     }
     out

@@ -22,7 +22,6 @@ use serde::Serialize;
 
 use crate::error::Result;
 use crate::geometry::procedural::Shape;
-use crate::inference::BackendChoice;
 use crate::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
 use crate::render::{Method, RenderOptions, RenderStats, Renderer};
 
@@ -416,19 +415,7 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
     let start = Instant::now();
     let scene = cell.scene()?;
     let render = |spp: u32, seed: u64| -> Result<CellRender> {
-        let options = RenderOptions {
-            width: IMAGE,
-            height: IMAGE,
-            spp: Some(spp),
-            time_budget: None,
-            max_depth: 64,
-            seed,
-            method,
-            model: model.to_path_buf(),
-            backend: BackendChoice::Native,
-            threads: 1,
-            progress: false,
-        };
+        let options = RenderOptions::fixed(method, [IMAGE; 2], spp, seed, model);
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;
         let check = furnace_check(&film.pixels(), &film.standard_errors(), f64::from(ENVIRONMENT));
@@ -457,7 +444,7 @@ pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<C
     };
     let subsurface = renderer.subsurface();
     let precompute = subsurface.precompute_stats();
-    let projects = matches!(method, Method::Learned | Method::VolpathPoly);
+    let projects = matches!(method, Method::Auto | Method::Learned | Method::VolpathPoly);
     Ok(CellReport {
         cell: cell.clone(),
         method: method.name(),

@@ -61,9 +61,31 @@ pub struct RenderOptions {
     pub progress: bool,
 }
 
+impl RenderOptions {
+    /// A render of `method` at a fixed sample count, seeded, on one thread and
+    /// without progress, with the model's native backend: what the evaluation
+    /// suites and the tests render with.
+    pub fn fixed(method: Method, size: [u32; 2], spp: u32, seed: u64, model: &std::path::Path) -> Self {
+        RenderOptions {
+            width: size[0],
+            height: size[1],
+            spp: Some(spp),
+            time_budget: None,
+            max_depth: 64,
+            seed,
+            method,
+            model: model.to_path_buf(),
+            backend: BackendChoice::Native,
+            threads: 1,
+            progress: false,
+        }
+    }
+}
+
 /// What a render cost and what happened in it.
 #[derive(Clone, Debug, Default)]
 pub struct RenderStats {
+    pub method: Method,
     /// Descriptor precompute and model load.
     pub setup: Duration,
     /// Tracing, after setup.
@@ -82,7 +104,7 @@ impl RenderStats {
         let share = |d: Duration| 100.0 * d.as_secs_f64() / wall;
         format!(
             "{} spp in {:.2} s (+{:.2} s setup): {:.0} samples/s; descriptor fits {:.1}%, inference {:.1}%, \
-             projection {:.1}%, walks {:.1}%; {} BSSRDF queries, {} projection misses{}",
+             projection {:.1}%, walks {:.1}%; {} BSSRDF queries{}, {} projection misses{}",
             self.spp,
             wall,
             self.setup.as_secs_f64(),
@@ -92,6 +114,15 @@ impl RenderStats {
             share(self.sss.projection),
             share(self.sss.walks),
             self.sss.queries,
+            match self.method {
+                Method::Auto => format!(
+                    " ({:.1}% to the model, {:.1}% to the walk; choice {:.1}%)",
+                    self.sss.learned_share() * 100.0,
+                    (1.0 - self.sss.learned_share()) * 100.0,
+                    share(self.sss.choice)
+                ),
+                _ => String::new(),
+            },
             self.sss.projection_misses,
             self.backend.map(|b| format!(" ({b} backend)")).unwrap_or_default(),
         )
@@ -147,7 +178,7 @@ struct Tracer<'a> {
 /// A scene prepared for rendering with one method.
 pub struct Renderer<'a> {
     tracer: Tracer<'a>,
-    /// Loaded only when the method is `learned` and the scene has an SSS object.
+    /// Loaded only when a query may ask it ([`Subsurface::uses_model`]).
     model: Option<Box<dyn BssrdfModel>>,
     options: RenderOptions,
     setup: Duration,
@@ -162,7 +193,7 @@ impl<'a> Renderer<'a> {
         let geometry = SceneGeometry::new(scene);
         let lights = Lights::new(scene, &geometry);
         let mut subsurface = Subsurface::new(scene, options.method, options.seed)?;
-        let model = if options.method == Method::Learned && !subsurface.is_empty() {
+        let model = if subsurface.uses_model() {
             let files = ModelFiles::open(&options.model)?;
             subsurface.set_training_range(files.training_range(TRAINING_SIGMAS));
             Some(inference::load(&files, options.backend, options.threads)?)
@@ -196,6 +227,7 @@ impl<'a> Renderer<'a> {
         let options = self.options.clone();
         let mut film = Film::new(options.width, options.height);
         let mut stats = RenderStats {
+            method: options.method,
             setup: self.setup,
             backend: self.model.as_ref().map(|m| m.name()),
             ..RenderStats::default()

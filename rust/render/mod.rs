@@ -3,10 +3,12 @@
 //!
 //! [`scene`] is what is drawn and [`gltf_scene`] reads it; [`accel`],
 //! [`camera`], [`light`] and [`bsdf`] are the pieces of light transport;
-//! [`sss`] resolves subsurface scattering by one of four methods; the
+//! [`sss`] resolves subsurface scattering by one of five methods, [`auto`]
+//! choosing between two of them per query; the
 //! [`integrator`] ties them together into a [`film::Film`].
 
 pub mod accel;
+pub mod auto;
 pub mod bsdf;
 pub mod camera;
 pub mod film;

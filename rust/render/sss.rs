@@ -1,6 +1,8 @@
 //! Subsurface scattering at render time: from an entry point to an exit
-//! point, by one of four methods that share everything else.
+//! point, by one of five methods that share everything else.
 //!
+//! - `auto` (the default): per query, `learned` where the model is in its
+//!   domain and cheaper than the walk, else `volpath` ([`super::auto`]).
 //! - `learned`: features -> model (feature and absorption nets once per
 //!   query, decoder once per sample) -> exit x' in the scaled incident frame ->
 //!   projection onto the mesh along +/-grad P (section 4, "Projection"). Each
@@ -21,9 +23,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use glam::{DMat3, DVec3, Vec3};
+use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
+use super::auto::{self, ChannelChoice};
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
 use crate::descriptor::{
@@ -38,8 +42,10 @@ use crate::volpath::walk::WalkMedium;
 use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
 
 /// How subsurface transport is computed for every SSS material of a render.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Method {
+    #[default]
+    Auto,
     Learned,
     Volpath,
     VolpathDiffuse,
@@ -47,7 +53,8 @@ pub enum Method {
 }
 
 impl Method {
-    pub const ALL: [Method; 4] = [
+    pub const ALL: [Method; 5] = [
+        Method::Auto,
         Method::Learned,
         Method::Volpath,
         Method::VolpathDiffuse,
@@ -56,6 +63,7 @@ impl Method {
 
     pub fn name(self) -> &'static str {
         match self {
+            Method::Auto => "auto",
             Method::Learned => "learned",
             Method::Volpath => "volpath",
             Method::VolpathDiffuse => "volpath-diffuse",
@@ -63,9 +71,10 @@ impl Method {
         }
     }
 
-    /// Whether the method needs the per-vertex polynomial descriptors.
+    /// Whether the method may need the descriptors fitted at the entries
+    /// (`auto` only for the media it may ask the model about).
     pub fn needs_descriptors(self) -> bool {
-        matches!(self, Method::Learned | Method::VolpathPoly)
+        matches!(self, Method::Auto | Method::Learned | Method::VolpathPoly)
     }
 }
 
@@ -88,8 +97,8 @@ impl fmt::Display for Method {
 
 /// Training ranges of the model's material features (REFERENCE.md): inputs
 /// outside them are clamped, never extrapolated.
-const G_RANGE: (f64, f64) = (0.0, 0.95);
-const ETA_RANGE: (f64, f64) = (1.0, 1.5);
+pub(super) const G_RANGE: (f64, f64) = (0.0, 0.95);
+pub(super) const ETA_RANGE: (f64, f64) = (1.0, 1.5);
 
 /// Width of the training range of a descriptor coefficient, in standard
 /// deviations of the training split about its mean: wide enough that real
@@ -110,6 +119,8 @@ struct Channel {
     material_features: [f32; 3],
     /// Descriptors fitted at the entries (the descriptor methods only).
     descriptors: Option<EntryFits>,
+    /// What `auto` decided for the channel's medium (`auto` only).
+    choice: Option<ChannelChoice>,
 }
 
 /// A closed mesh made of a subsurface material, with what its method needs.
@@ -132,6 +143,33 @@ impl SssObject {
     pub fn channels(&self) -> usize {
         self.channels.len()
     }
+
+    /// How far the query's refracted ray runs inside the object (scene units);
+    /// the projection range where it finds no far side.
+    fn thickness(&self, q: &Query) -> f64 {
+        let t_min = 1e-6 * self.projection_range;
+        self.bvh
+            .closest_hit(q.point, q.direction, t_min, self.projection_range)
+            .map_or(self.projection_range, |hit| hit.t) as f64
+    }
+}
+
+/// The largest distance of `poly`'s coefficients from the training mean, in
+/// standard deviations; `range` is the mean +/- [`TRAINING_SIGMAS`] std per coefficient.
+fn max_abs_z(poly: &Cubic, range: &[(f32, f32)]) -> f64 {
+    poly.0
+        .iter()
+        .zip(range)
+        .map(|(&c, &(lo, hi))| {
+            let (lo, hi) = (f64::from(lo), f64::from(hi));
+            let half_width = 0.5 * (hi - lo) / TRAINING_SIGMAS;
+            if half_width > 0.0 {
+                (c - 0.5 * (lo + hi)).abs() / half_width
+            } else {
+                0.0
+            }
+        })
+        .fold(0.0, f64::max)
 }
 
 /// What the renderer resolves per subsurface object, by scene object index.
@@ -157,6 +195,10 @@ pub struct SssStats {
     pub non_finite: u64,
     /// Queries whose descriptor features were clamped to the training range.
     pub clamped_features: u64,
+    /// Queries that `auto` gave to the model (the others went to the walk).
+    pub auto_learned: u64,
+    /// `auto`'s choice: thickness rays and descriptor scores.
+    pub choice: Duration,
     /// The model (`inference::ask`): its features, networks and surface steps onto P = 0.
     pub inference: Duration,
     /// Projection onto the mesh.
@@ -164,6 +206,13 @@ pub struct SssStats {
     /// Descriptor fits at the entries, and their re-centring.
     pub fits: Duration,
     pub walks: Duration,
+}
+
+impl SssStats {
+    /// The share of `auto`'s queries that went to the model.
+    pub fn learned_share(&self) -> f64 {
+        self.auto_learned as f64 / self.queries.max(1) as f64
+    }
 }
 
 /// The descriptor of one query: where it is centred (scene units), its
@@ -175,6 +224,7 @@ struct Local {
 }
 
 /// An entry into a subsurface object, for one channel.
+#[derive(Clone)]
 pub struct Query {
     pub object: usize,
     /// Face of the object's mesh and the barycentrics of the entry point.
@@ -225,10 +275,16 @@ impl Subsurface {
             let count = if medium.is_monochrome() { 1 } else { 3 };
             let clamped_g = medium.g.clamp(G_RANGE.0, G_RANGE.1);
             let clamped_eta = medium.eta.clamp(ETA_RANGE.0, ETA_RANGE.1);
-            if method == Method::Learned
-                && (clamped_g != medium.g || clamped_eta != medium.eta)
-                && !warned[object.material]
-            {
+            // Under `auto`, a medium outside the ranges goes to the walk unless
+            // the walk cannot run; see `ChannelChoice`.
+            let walk_resolves =
+                (0..count).all(|c| MeshBoundary::check_resolves(&object.mesh, medium.sigma_t[c]).is_ok());
+            let asks_out_of_range = match method {
+                Method::Learned => true,
+                Method::Auto => !walk_resolves,
+                _ => false,
+            };
+            if asks_out_of_range && (clamped_g != medium.g || clamped_eta != medium.eta) && !warned[object.material] {
                 warned[object.material] = true;
                 clamped.push(material.name.clone());
                 log::warn!(
@@ -247,7 +303,12 @@ impl Subsurface {
                     MeshBoundary::check_resolves(&object.mesh, m.sigma_t).map_err(context)?;
                 }
                 let sigma_n = m.sigma_n();
-                let descriptors = if method.needs_descriptors() {
+                let choice = (method == Method::Auto).then(|| ChannelChoice::new(&m, medium.eta, walk_resolves));
+                let fits = match choice {
+                    Some(choice) => choice.uses_model(),
+                    None => method.needs_descriptors(),
+                };
+                let descriptors = if fits {
                     let descriptors = EntryFits::new(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
                     if let Some(warning) = descriptors.stats().extent_warning() {
                         if !fit_warned[object.material] {
@@ -268,6 +329,7 @@ impl Subsurface {
                         (2.0 * (clamped_eta - 1.25)) as f32,
                     ],
                     descriptors,
+                    choice,
                 });
             }
             let (lo, hi) = object.mesh.bounds();
@@ -337,6 +399,17 @@ impl Subsurface {
         self.objects.iter().all(Option::is_none)
     }
 
+    /// Whether any query may ask the model: `learned` with an SSS object, or
+    /// `auto` with a medium that its choice may give to the model.
+    pub fn uses_model(&self) -> bool {
+        let mut channels = self.objects.iter().flatten().flat_map(|o| &o.channels);
+        match self.method {
+            Method::Learned => channels.next().is_some(),
+            Method::Auto => channels.any(|c| c.choice.is_some_and(|choice| choice.uses_model())),
+            _ => false,
+        }
+    }
+
     /// Resolves every query of one wavefront bounce. `model` is required by `learned`.
     pub fn resolve(
         &self,
@@ -345,14 +418,88 @@ impl Subsurface {
         stats: &mut SssStats,
     ) -> Result<Vec<Exit>> {
         stats.queries += queries.len() as u64;
+        let needs_model = || Error::Other(format!("the {} method needs a model", self.method));
         match self.method {
+            Method::Auto => self.resolve_auto(queries, model, stats),
             Method::Learned => {
-                let model = model.ok_or_else(|| Error::Other("the learned method needs a model".into()))?;
-                self.resolve_learned(queries, model, stats)
+                let model = model.ok_or_else(needs_model)?;
+                let start = Instant::now();
+                let locals = self.local_polynomials(queries.iter())?;
+                stats.fits += start.elapsed();
+                self.resolve_learned(queries, &locals, model, stats)
             }
             Method::VolpathPoly => self.resolve_poly(queries, stats),
-            Method::Volpath | Method::VolpathDiffuse => Ok(self.resolve_mesh_walk(queries, stats)),
+            Method::Volpath => Ok(self.resolve_mesh_walk(queries, false, stats)),
+            Method::VolpathDiffuse => Ok(self.resolve_mesh_walk(queries, true, stats)),
         }
+    }
+
+    /// `auto`: each query's probability of asking the model ([`super::auto`]),
+    /// its draw, then one batch for the model and one for the walk.
+    fn resolve_auto(
+        &self,
+        queries: &mut [Query],
+        model: Option<&mut (dyn BssrdfModel + '_)>,
+        stats: &mut SssStats,
+    ) -> Result<Vec<Exit>> {
+        let start = Instant::now();
+        let mut probability: Vec<f64> = queries
+            .par_iter()
+            .map(|q| {
+                let (object, channel) = self.channel(q);
+                let choice = channel.choice.expect("auto decides every channel");
+                if !choice.uses_model() {
+                    return 0.0;
+                }
+                let thickness = object.thickness(q);
+                choice.with_thickness(thickness / channel.sigma_n, thickness * channel.walk.sigma_t)
+            })
+            .collect();
+        let candidates: Vec<usize> = (0..queries.len()).filter(|&i| probability[i] > 0.0).collect();
+        stats.choice += start.elapsed();
+        let start = Instant::now();
+        let locals = self.local_polynomials(candidates.iter().map(|&i| &queries[i]))?;
+        stats.fits += start.elapsed();
+        let start = Instant::now();
+        let mut learned = vec![false; queries.len()];
+        let mut model_locals = Vec::with_capacity(candidates.len());
+        for (&i, local) in candidates.iter().zip(locals) {
+            let (_, channel) = self.channel(&queries[i]);
+            let forced = channel.choice.is_some_and(|c| !c.walk_resolves());
+            let p = match &self.training_range {
+                Some(range) if !forced => probability[i] * auto::descriptor_factor(max_abs_z(&local.poly, range)),
+                _ => probability[i],
+            };
+            probability[i] = p;
+            // The draw comes from the query's own stream, only where there is a choice.
+            learned[i] = p >= 1.0 || (p > 0.0 && queries[i].rng.random::<f64>() < p);
+            if learned[i] {
+                model_locals.push(local);
+            }
+        }
+        stats.choice += start.elapsed();
+        stats.auto_learned += model_locals.len() as u64;
+
+        let mut exits = vec![Exit::Lost; queries.len()];
+        let (to_model, to_walk): (Vec<usize>, Vec<usize>) = (0..queries.len()).partition(|&i| learned[i]);
+        if !to_model.is_empty() {
+            let model = model.ok_or_else(|| Error::Other("the auto method needs a model".into()))?;
+            let mut batch: Vec<Query> = to_model.iter().map(|&i| queries[i].clone()).collect();
+            let answers = self.resolve_learned(&mut batch, &model_locals, model, stats)?;
+            for ((&i, q), exit) in to_model.iter().zip(batch).zip(answers) {
+                queries[i].rng = q.rng;
+                exits[i] = exit;
+            }
+        }
+        if !to_walk.is_empty() {
+            let mut batch: Vec<Query> = to_walk.iter().map(|&i| queries[i].clone()).collect();
+            let answers = self.resolve_mesh_walk(&mut batch, false, stats);
+            for ((&i, q), exit) in to_walk.iter().zip(batch).zip(answers) {
+                queries[i].rng = q.rng;
+                exits[i] = exit;
+            }
+        }
+        Ok(exits)
     }
 
     fn channel(&self, q: &Query) -> (&SssObject, &Channel) {
@@ -364,7 +511,8 @@ impl Subsurface {
     /// entry moved onto the smooth surface of the vertex normals
     /// ([`smooth_point`]), the incident frame there (z along the refracted
     /// direction) and P fitted at the origin, in that frame.
-    fn local_polynomials(&self, queries: &[Query]) -> Result<Vec<Local>> {
+    fn local_polynomials<'q>(&self, queries: impl IntoIterator<Item = &'q Query>) -> Result<Vec<Local>> {
+        let queries: Vec<&Query> = queries.into_iter().collect();
         let mut groups: Vec<((usize, usize), Vec<usize>)> = Vec::new();
         for (i, q) in queries.iter().enumerate() {
             match groups.iter_mut().find(|(key, _)| *key == (q.object, q.channel)) {
@@ -374,11 +522,11 @@ impl Subsurface {
         }
         let origins: Vec<DVec3> = queries
             .par_iter()
-            .map(|q| smooth_point(&self.channel(q).0.mesh, q.face, q.barycentric))
+            .map(|&q| smooth_point(&self.channel(q).0.mesh, q.face, q.barycentric))
             .collect();
         let mut world = vec![Cubic([0.0; N_COEFFS]); queries.len()];
         for (_, members) in groups {
-            let (_, channel) = self.channel(&queries[members[0]]);
+            let (_, channel) = self.channel(queries[members[0]]);
             let descriptors = channel.descriptors.as_ref().expect("descriptor methods fit");
             let entries: Vec<(DVec3, DVec3)> = members
                 .iter()
@@ -415,18 +563,17 @@ impl Subsurface {
         Some((hit.point, object.mesh.face_normal(hit.face as usize)))
     }
 
+    /// The model's exits for `queries`, whose descriptors are `locals`.
     fn resolve_learned(
         &self,
         queries: &mut [Query],
+        locals: &[Local],
         model: &mut dyn BssrdfModel,
         stats: &mut SssStats,
     ) -> Result<Vec<Exit>> {
-        let start = Instant::now();
-        let locals = self.local_polynomials(queries)?;
-        stats.fits += start.elapsed();
         let asks: Vec<Ask> = queries
             .par_iter_mut()
-            .zip(&locals)
+            .zip(locals)
             .map(|(q, Local { poly, .. })| {
                 let material = self.channel(q).1.material_features;
                 Ask::draw(*poly, material, &mut q.rng)
@@ -450,7 +597,7 @@ impl Subsurface {
         let start = Instant::now();
         let exits: Vec<(Exit, bool)> = queries
             .par_iter()
-            .zip(&locals)
+            .zip(locals)
             .zip(answers.local.par_iter().zip(&answers.absorption))
             .map(|((q, local_frame), (&local, &a))| {
                 if !local.is_finite() || !a.is_finite() {
@@ -477,7 +624,7 @@ impl Subsurface {
 
     fn resolve_poly(&self, queries: &mut [Query], stats: &mut SssStats) -> Result<Vec<Exit>> {
         let start = Instant::now();
-        let locals = self.local_polynomials(queries)?;
+        let locals = self.local_polynomials(queries.iter())?;
         stats.fits += start.elapsed();
         let start = Instant::now();
         // Each walk's exit, or None and whether the walk failed (capped or leaked).
@@ -529,9 +676,9 @@ impl Subsurface {
         Ok(exits.into_iter().map(|(e, _)| e).collect())
     }
 
-    fn resolve_mesh_walk(&self, queries: &mut [Query], stats: &mut SssStats) -> Vec<Exit> {
+    /// The walk inside the mesh; `diffuse` replaces its exit direction by the diffuse lobe.
+    fn resolve_mesh_walk(&self, queries: &mut [Query], diffuse: bool, stats: &mut SssStats) -> Vec<Exit> {
         let start = Instant::now();
-        let diffuse = self.method == Method::VolpathDiffuse;
         let exits: Vec<(Exit, bool)> = queries
             .par_iter_mut()
             .map(|q| {
