@@ -1,5 +1,5 @@
 //! The agreement suite as a test: on a sphere cut coarsely (6 sigma_n per
-//! edge) and finely (0.7), PT [poly] and the learned model stay within 3% of
+//! edge) and finely (0.7), PT [poly], the learned model and `auto` stay within 3% of
 //! the walk inside the mesh in the white furnace, at samples enough that one
 //! standard error of the difference is under 1%. The renders are seeded, so
 //! the result is the same on every run of the same code.
@@ -20,7 +20,7 @@ fn reduced_suite_agrees_with_the_walk_in_the_mesh() {
     assert_eq!(coarse_and_fine, [8, 72]);
     for cell in &cells {
         let report = run(cell, 1024, &model, rayon::current_num_threads()).unwrap();
-        for method in [Method::VolpathPoly, Method::Learned] {
+        for method in [Method::VolpathPoly, Method::Learned, Method::Auto] {
             let (deviation, se) = report.deviation(method).unwrap();
             eprintln!(
                 "{} r={:?} ({:.2} sigma_n per edge) {method}: {:+.2}% +- {:.2}",

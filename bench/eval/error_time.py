@@ -172,18 +172,20 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
                 }
             )
     top = max(a.budgets)
-    learned_path = folder / f"learned-native-{top:g}s.exr"
-    poly_path = folder / f"volpath-poly-native-{top:g}s.exr"
     seconds = {(r["method"], r["backend"]): r["seconds"] for r in runs if r["budget"] == top}
-    learned_vs_poly = {
-        "rel_mse": rel_mse(read_exr(learned_path), read_exr(poly_path)),
-        "learned_seconds": seconds[("learned", "native")],
-        "poly_seconds": seconds[("volpath-poly", "native")],
-    }
+    compared = {}
+    if {("learned", "native"), ("volpath-poly", "native")} <= set(seconds):
+        learned_path = folder / f"learned-native-{top:g}s.exr"
+        poly_path = folder / f"volpath-poly-native-{top:g}s.exr"
+        compared["learned_vs_poly"] = {
+            "rel_mse": rel_mse(read_exr(learned_path), read_exr(poly_path)),
+            "learned_seconds": seconds[("learned", "native")],
+            "poly_seconds": seconds[("volpath-poly", "native")],
+        }
     return {
         "scene": scene_name,
         "fixed_spp": fixed,
-        "learned_vs_poly": learned_vs_poly,
+        **compared,
         "resolution": a.res,
         "reference": {
             "spp": chunks * REFERENCE_CHUNK,
@@ -316,6 +318,7 @@ def tables(results: list[dict]) -> str:
 
 
 def main() -> None:
+    global METHODS
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenes", nargs="+", default=["default", "soap", "taper", "matrix"])
     parser.add_argument("--budgets", type=float, nargs="+", default=[1, 2, 4, 8, 16])
@@ -329,7 +332,10 @@ def main() -> None:
     parser.add_argument("--fixed-spp-scenes", nargs="*", default=["taper"])
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "eval")
     parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "error_time.json")
+    parser.add_argument("--methods", nargs="+", default=[f"{m}-{b}" for m, b in METHODS],
+                        help="METHOD-BACKEND pairs, e.g. auto-native learned-onnx (default: all)")
     a = parser.parse_args()
+    METHODS = [(m, b) for m, b in METHODS if f"{m}-{b}" in a.methods]
 
     binary = release_binary("render")
     results = []
