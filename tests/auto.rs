@@ -117,9 +117,11 @@ fn ring_means(pixels: &[Vec3], size: usize, radius: f64, rings: usize) -> Vec<(f
         .collect()
 }
 
-/// A lens (an ellipsoid 0.04 thick at its centre, 0 at its rim) lit from
-/// behind: its thickness crosses `auto`'s threshold over a band of rings, so
-/// part of it goes to the model and part to the walk. Per ring, `auto` lies
+/// A lens (an ellipsoid 0.12 thick at its centre, 0 at its rim) lit from
+/// behind: light crosses its rim more than its centre, and its far side is
+/// beyond the kernel everywhere but at the very rim, so the thickness crosses
+/// `auto`'s threshold over a band of rings and part of the lens goes to the
+/// model, part to the walk. Per ring, `auto` lies
 /// between the two (it is their mixture). A hard switch would step by the
 /// whole gap between them from one ring to the next; `auto`'s ramp spreads
 /// the change over several rings, so no step of `auto` exceeds the larger of
@@ -129,10 +131,11 @@ fn ring_means(pixels: &[Vec3], size: usize, radius: f64, rings: usize) -> Vec<(f
 fn no_seam_where_a_smooth_object_crosses_the_threshold() {
     let lens = Shape::Superquadric {
         exponents: (1.0, 1.0),
-        half_extents: Vec3::new(1.0, 1.0, 0.02),
+        half_extents: Vec3::new(1.0, 1.0, 0.06),
     };
-    // The centre is 16 mean free paths and 7 sigma_n thick, past the
-    // thresholds' ramps; the rim, under 8 mean free paths, is inside them.
+    // The centre is 2.6 diffusion lengths thick (0.046), inside the opacity
+    // ramp (1.5 to 4); where the lens is under 1.5 of them (r > 0.82)
+    // everything goes to the walk.
     let m = medium(400.0, 0.999, 0.0, 1.33);
     // Bright behind the lens (z < 0), dark in front: what is seen is transmitted.
     let behind = Environment::Map {
@@ -149,7 +152,7 @@ fn no_seam_where_a_smooth_object_crosses_the_threshold() {
     let profile = |method| {
         let options = RenderOptions {
             threads: rayon::current_num_threads(),
-            ..RenderOptions::fixed(method, [size as u32; 2], 128, 3, &model_dir())
+            ..RenderOptions::fixed(method, [size as u32; 2], 64, 3, &model_dir())
         };
         let mut renderer = Renderer::new(&s, options).unwrap();
         let (film, stats) = renderer.render().unwrap();

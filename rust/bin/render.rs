@@ -156,6 +156,8 @@ fn run(cli: Cli) -> Result<()> {
             "bssrdf_queries": stats.sss.queries,
             "projection_misses": stats.sss.projection_misses,
             "walk_failures": stats.sss.walk_failures,
+            "walk_events": stats.sss.walk_events,
+            "descriptor_fits": renderer.subsurface().precompute_stats().iter().map(|s| s.fits).sum::<usize>(),
             "non_finite": stats.sss.non_finite,
             "clamped_features": stats.sss.clamped_features,
             "auto_learned_share": stats.sss.learned_share(),

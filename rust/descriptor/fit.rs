@@ -319,7 +319,8 @@ fn leverage(b: DVec3) -> f64 {
 }
 
 /// A = sum w (v v^T + sum_k g_k g_k^T), rhs = sum w sum_k g_k n_k over the 19
-/// unknowns, v the value row and g_k the gradient rows of one constraint point.
+/// unknowns, v the value row and g_k the gradient rows of one constraint point;
+/// A is symmetric and only its lower triangle is kept.
 struct NormalEquations {
     a: [[f64; N]; N],
     rhs: [f64; N],
@@ -349,7 +350,8 @@ impl NormalEquations {
                     continue;
                 }
                 self.rhs[i] += wi * target;
-                for (a, &r) in self.a[i].iter_mut().zip(row.iter()) {
+                // The lower triangle only: all that the solve reads.
+                for (a, &r) in self.a[i][..=i].iter_mut().zip(row.iter()) {
                     *a += wi * r;
                 }
             }

@@ -13,6 +13,9 @@
 //!   in a few mean free paths light is mostly unscattered or scattered once,
 //!   where walks are short. Slabs under 0.5 sigma_n and 4 mean free paths are
 //!   where it errs most against adding-doubling (up to 0.48 in reflectance);
+//!   and where the far side is beyond the kernel (past about 2 sigma_n) the
+//!   cubic describes a half-space, so light that would cross the part (a part
+//!   under a few diffusion lengths 1 / sqrt(3 sigma_a sigma_t')) is lost;
 //! - **the descriptor**: how far the cubic's coefficients lie from the training
 //!   set's mean, in its standard deviations.
 //!
@@ -39,6 +42,14 @@ const THICKNESS_RAMP: (f64, f64) = (0.2, 0.5);
 /// Optical thickness along the refracted ray, in mean free paths, over which
 /// the optical thickness ramp rises from 0 to 1.
 const OPTICAL_RAMP: (f64, f64) = (2.0, 8.0);
+
+/// Thickness in sigma_n over which the far side leaves the cubic's view (the
+/// kernel's cut-off is 3 sigma_n): 1 below, 0 above.
+const FAR_SIDE_RAMP: (f64, f64) = (1.5, 3.0);
+
+/// Thickness in diffusion lengths over which the part becomes opaque: diffuse
+/// transmission falls as about exp(-t / L), from 22% to 2% over the ramp.
+const OPAQUE_RAMP: (f64, f64) = (1.5, 4.0);
 
 /// Largest |z-score| of the descriptor's coefficients over which the
 /// descriptor ramp falls from 1 to 0.
@@ -70,6 +81,11 @@ pub struct ChannelChoice {
     pub prior: f64,
     /// Whether the walk can run at all; where it cannot, every query asks the model.
     walk_resolves: bool,
+    /// The lengths thicknesses are measured in (scene units): sigma_n, the mean
+    /// free path, and the diffusion length (infinite without absorption).
+    sigma_n: f64,
+    free_path: f64,
+    diffusion_length: f64,
 }
 
 impl ChannelChoice {
@@ -77,11 +93,15 @@ impl ChannelChoice {
     /// ([`crate::volpath::MeshBoundary::check_resolves`]); where it cannot,
     /// every query asks the model.
     pub fn new(medium: &Medium, eta: f64, walk_resolves: bool) -> Self {
+        let lengths = |prior| ChannelChoice {
+            prior,
+            walk_resolves,
+            sigma_n: medium.sigma_n(),
+            free_path: 1.0 / medium.sigma_t,
+            diffusion_length: 1.0 / (3.0 * medium.sigma_a() * medium.reduced_sigma_t()).sqrt(),
+        };
         if !walk_resolves {
-            return ChannelChoice {
-                prior: 1.0,
-                walk_resolves,
-            };
+            return lengths(1.0);
         }
         let in_domain = (G_RANGE.0..=G_RANGE.1).contains(&medium.g) && (ETA_RANGE.0..=ETA_RANGE.1).contains(&eta);
         let prior = if in_domain {
@@ -90,16 +110,24 @@ impl ChannelChoice {
         } else {
             0.0
         };
-        ChannelChoice { prior, walk_resolves }
+        lengths(prior)
     }
 
-    /// The probability of the first stage: the medium and the thickness along
-    /// the refracted ray, in units of sigma_n and in mean free paths.
-    pub fn with_thickness(&self, sigma_n: f64, optical: f64) -> f64 {
+    /// The probability of the first stage: the medium and the `thickness`
+    /// along the refracted ray (scene units).
+    pub fn with_thickness(&self, thickness: f64) -> f64 {
         if !self.walk_resolves {
             return 1.0;
         }
-        self.prior * smoothstep(sigma_n, THICKNESS_RAMP) * smoothstep(optical, OPTICAL_RAMP)
+        let kernels = thickness / self.sigma_n;
+        let far_side_seen = 1.0 - smoothstep(kernels, FAR_SIDE_RAMP);
+        let opaque = smoothstep(thickness / self.diffusion_length, OPAQUE_RAMP);
+        // Either keeps the model right: 1 - (1 - a)(1 - b), continuous in both.
+        let crossing_ok = 1.0 - (1.0 - far_side_seen) * (1.0 - opaque);
+        self.prior
+            * smoothstep(kernels, THICKNESS_RAMP)
+            * smoothstep(thickness / self.free_path, OPTICAL_RAMP)
+            * crossing_ok
     }
 
     /// Whether the walk can run; where it cannot, the model answers every query.
@@ -151,10 +179,34 @@ mod tests {
         assert_eq!(ChannelChoice::new(&absorbing, 1.33, true).prior, 0.0);
     }
 
+    /// Thin parts go to the walk; so do parts whose far side the cubic cannot
+    /// see while light still crosses them; opaque parts, and parts the kernel
+    /// sees across, stay with the model.
+    #[test]
+    fn thickness_decides_between_kernel_view_and_transmission() {
+        // A backlit lens's medium: sigma_n 0.0054, diffusion length 0.046.
+        let clear = ChannelChoice::new(&Medium::new(400.0, 0.999, 0.0).unwrap(), 1.33, true);
+        assert_eq!(clear.prior, 1.0);
+        assert_eq!(clear.with_thickness(0.0005), 0.0, "thinner than 0.2 sigma_n");
+        assert_eq!(clear.with_thickness(0.04), 0.0, "7 sigma_n, under one diffusion length");
+        assert_eq!(clear.with_thickness(0.5), 1.0, "10 diffusion lengths: opaque");
+        // The taper's medium: sigma_n 0.14, diffusion length 2: seen across up to 1.5 sigma_n.
+        let taper = ChannelChoice::new(&Medium::new(400.0, 0.99999, 0.95).unwrap(), 1.5, true);
+        assert_eq!(taper.with_thickness(0.2), 1.0);
+        assert!(taper.with_thickness(0.4) < 0.1, "{}", taper.with_thickness(0.4));
+    }
+
     /// No seams: every ramp is continuous, with a bounded slope.
     #[test]
     fn ramps_are_continuous() {
-        for ramp in [COST_RAMP, THICKNESS_RAMP, OPTICAL_RAMP, FEATURE_RAMP] {
+        for ramp in [
+            COST_RAMP,
+            THICKNESS_RAMP,
+            OPTICAL_RAMP,
+            FAR_SIDE_RAMP,
+            OPAQUE_RAMP,
+            FEATURE_RAMP,
+        ] {
             let slope_bound = 1.5 / (ramp.1 - ramp.0);
             let h = 1e-4;
             let mut x = ramp.0 - 1.0;

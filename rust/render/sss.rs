@@ -38,7 +38,7 @@ use crate::geometry::{Bvh, TriangleMesh};
 use crate::inference::ask::{self, Ask};
 use crate::inference::BssrdfModel;
 use crate::medium::Medium;
-use crate::volpath::walk::WalkMedium;
+use crate::volpath::walk::{WalkMedium, MAX_BOUNCES};
 use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
 
 /// How subsurface transport is computed for every SSS material of a render.
@@ -191,6 +191,8 @@ pub struct SssStats {
     pub projection_misses: u64,
     /// Walks that reached the bounce cap or found themselves outside the mesh.
     pub walk_failures: u64,
+    /// Scattering events of the walks inside the mesh: their cost.
+    pub walk_events: u64,
     /// Non-finite model outputs (treated as lost samples).
     pub non_finite: u64,
     /// Queries whose descriptor features were clamped to the training range.
@@ -442,20 +444,27 @@ impl Subsurface {
         model: Option<&mut (dyn BssrdfModel + '_)>,
         stats: &mut SssStats,
     ) -> Result<Vec<Exit>> {
+        // Two draws from each query's own stream, only where there is a choice:
+        // the medium and the thickness first, then, for the queries that pass,
+        // the descriptor, so that only those pay for a fit.
+        let draw = |p: f64, rng: &mut Pcg64Mcg| p >= 1.0 || (p > 0.0 && rng.random::<f64>() < p);
         let start = Instant::now();
-        let mut probability: Vec<f64> = queries
-            .par_iter()
+        let candidates: Vec<usize> = queries
+            .par_iter_mut()
             .map(|q| {
                 let (object, channel) = self.channel(q);
                 let choice = channel.choice.expect("auto decides every channel");
                 if !choice.uses_model() {
-                    return 0.0;
+                    return false;
                 }
-                let thickness = object.thickness(q);
-                choice.with_thickness(thickness / channel.sigma_n, thickness * channel.walk.sigma_t)
+                let p = choice.with_thickness(object.thickness(q));
+                draw(p, &mut q.rng)
             })
+            .collect::<Vec<bool>>()
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, passed)| passed.then_some(i))
             .collect();
-        let candidates: Vec<usize> = (0..queries.len()).filter(|&i| probability[i] > 0.0).collect();
         stats.choice += start.elapsed();
         let start = Instant::now();
         let locals = self.local_polynomials(candidates.iter().map(|&i| &queries[i]))?;
@@ -464,15 +473,12 @@ impl Subsurface {
         let mut learned = vec![false; queries.len()];
         let mut model_locals = Vec::with_capacity(candidates.len());
         for (&i, local) in candidates.iter().zip(locals) {
-            let (_, channel) = self.channel(&queries[i]);
-            let forced = channel.choice.is_some_and(|c| !c.walk_resolves());
+            let forced = self.channel(&queries[i]).1.choice.is_some_and(|c| !c.walk_resolves());
             let p = match &self.training_range {
-                Some(range) if !forced => probability[i] * auto::descriptor_factor(max_abs_z(&local.poly, range)),
-                _ => probability[i],
+                Some(range) if !forced => auto::descriptor_factor(max_abs_z(&local.poly, range)),
+                _ => 1.0,
             };
-            probability[i] = p;
-            // The draw comes from the query's own stream, only where there is a choice.
-            learned[i] = p >= 1.0 || (p > 0.0 && queries[i].rng.random::<f64>() < p);
+            learned[i] = draw(p, &mut queries[i].rng);
             if learned[i] {
                 model_locals.push(local);
             }
@@ -679,14 +685,20 @@ impl Subsurface {
     /// The walk inside the mesh; `diffuse` replaces its exit direction by the diffuse lobe.
     fn resolve_mesh_walk(&self, queries: &mut [Query], diffuse: bool, stats: &mut SssStats) -> Vec<Exit> {
         let start = Instant::now();
-        let exits: Vec<(Exit, bool)> = queries
+        let exits: Vec<(Exit, bool, u32)> = queries
             .par_iter_mut()
             .map(|q| {
                 let object = self.objects[q.object].as_ref().expect("queries name SSS objects");
                 let walk = &object.channels[q.channel].walk;
                 let boundary = MeshBoundary::new(&object.mesh, &object.bvh, walk.sigma_t);
                 let start = boundary.entry_point(q.point.as_dvec3(), q.normal.as_dvec3());
-                match trace_path(&boundary, walk, start, q.direction.as_dvec3(), &mut q.rng) {
+                let outcome = trace_path(&boundary, walk, start, q.direction.as_dvec3(), &mut q.rng);
+                let events = match outcome {
+                    PathOutcome::Exit { bounces, .. } | PathOutcome::Absorbed { bounces } => bounces,
+                    PathOutcome::Capped => MAX_BOUNCES,
+                    PathOutcome::Unscattered { .. } | PathOutcome::Leaked => 0,
+                };
+                let (exit, failed) = match outcome {
                     PathOutcome::Exit {
                         position,
                         normal,
@@ -723,11 +735,13 @@ impl Subsurface {
                     ),
                     PathOutcome::Absorbed { .. } => (Exit::Lost, false),
                     PathOutcome::Capped | PathOutcome::Leaked => (Exit::Lost, true),
-                }
+                };
+                (exit, failed, events)
             })
             .collect();
         stats.walks += start.elapsed();
-        stats.walk_failures += exits.iter().filter(|(_, failed)| *failed).count() as u64;
-        exits.into_iter().map(|(e, _)| e).collect()
+        stats.walk_failures += exits.iter().filter(|(_, failed, _)| *failed).count() as u64;
+        stats.walk_events += exits.iter().map(|&(_, _, events)| u64::from(events)).sum::<u64>();
+        exits.into_iter().map(|(e, _, _)| e).collect()
     }
 }
