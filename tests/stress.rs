@@ -31,8 +31,12 @@ fn reduced_sweep_is_finite_without_energy_gain() {
     eprintln!("{}", summary.line());
     // The diagnostics exist where they should.
     for r in &reports {
-        let descriptors = matches!(r.method, "learned" | "volpath-poly");
-        assert_eq!(r.condition.is_some(), descriptors, "{}: condition", r.method);
+        // `auto` fits only the media it may give to the model.
+        match r.method {
+            "learned" | "volpath-poly" => assert!(r.condition.is_some(), "{}: condition", r.method),
+            "volpath" | "volpath-diffuse" => assert!(r.condition.is_none(), "{}: condition", r.method),
+            _ => {}
+        }
         assert!(r.miss_rate.is_none_or(|m| (0.0..=1.0).contains(&m)), "{}", r.method);
         assert!(!r.clamped || r.method == "learned", "{}: clamped", r.method);
     }
