@@ -48,8 +48,10 @@ const OPTICAL_RAMP: (f64, f64) = (2.0, 8.0);
 const FAR_SIDE_RAMP: (f64, f64) = (1.5, 3.0);
 
 /// Thickness in diffusion lengths over which the part becomes opaque: diffuse
-/// transmission falls as about exp(-t / L), from 22% to 2% over the ramp.
-const OPAQUE_RAMP: (f64, f64) = (1.5, 4.0);
+/// transmission falls as about exp(-t / L), from 47% to 14% over the ramp.
+/// At 1.5 to 4 the soap scene sent half its queries to the walk, for twice
+/// the time and no change in its mean (both within 0.5% of volpath).
+const OPAQUE_RAMP: (f64, f64) = (0.75, 2.0);
 
 /// Largest |z-score| of the descriptor's coefficients over which the
 /// descriptor ramp falls from 1 to 0.
@@ -188,7 +190,7 @@ mod tests {
         let clear = ChannelChoice::new(&Medium::new(400.0, 0.999, 0.0).unwrap(), 1.33, true);
         assert_eq!(clear.prior, 1.0);
         assert_eq!(clear.with_thickness(0.0005), 0.0, "thinner than 0.2 sigma_n");
-        assert_eq!(clear.with_thickness(0.04), 0.0, "7 sigma_n, under one diffusion length");
+        assert_eq!(clear.with_thickness(0.03), 0.0, "6 sigma_n, 0.66 diffusion lengths");
         assert_eq!(clear.with_thickness(0.5), 1.0, "10 diffusion lengths: opaque");
         // The taper's medium: sigma_n 0.14, diffusion length 2: seen across up to 1.5 sigma_n.
         let taper = ChannelChoice::new(&Medium::new(400.0, 0.99999, 0.95).unwrap(), 1.5, true);
