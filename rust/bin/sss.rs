@@ -41,7 +41,7 @@ enum Command {
     /// Numerical-stability sweep of every method in a white furnace; fails on
     /// any non-finite value or energy gain.
     Stress(StressArgs),
-    /// Agreement of learned and PT [poly] with the walk inside the mesh, per
+    /// Agreement of learned, auto and PT [poly] with the walk inside the mesh, per
     /// solid, tessellation and medium, in a white furnace.
     Agree(AgreeArgs),
 }

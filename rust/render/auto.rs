@@ -26,10 +26,13 @@
 use super::sss::{ETA_RANGE, G_RANGE};
 use crate::medium::Medium;
 
-/// Cost of one learned query (fit re-centring, networks, projection) in
-/// scattering events of the walk inside a mesh, measured on the project's
-/// scenes with the native backend: about 5 us against 0.3 us.
-pub const LEARNED_COST_EVENTS: f64 = 16.0;
+/// Cost of one learned query in scattering events of the walk inside a mesh,
+/// measured on the project's scenes with the native backend (one event:
+/// 0.3 us). The networks and the projection take 5 us, 16 events; the fits
+/// at the entry add 20-40 us per query at 16 spp and 5-13 us at 64 spp, as
+/// their cells fill, so a render of some hundred spp pays about as much
+/// again.
+pub const LEARNED_COST_EVENTS: f64 = 32.0;
 
 /// The walk's expected events, as a multiple of the model's cost, over which
 /// the medium's ramp rises from 0 (below: the walk is cheaper and exact) to 1.
@@ -220,7 +223,7 @@ mod tests {
             assert_eq!(smoothstep(ramp.0, ramp), 0.0);
             assert_eq!(smoothstep(ramp.1, ramp), 1.0);
         }
-        let albedos = (0..2000).map(|i| 0.5 + 0.4999 * f64::from(i) / 2000.0);
+        let albedos = (0..20000).map(|i| 0.5 + 0.4999 * f64::from(i) / 20000.0);
         let priors: Vec<f64> = albedos
             .map(|a| ChannelChoice::new(&Medium::new(1.0, a, 0.0).unwrap(), 1.33, true).prior)
             .collect();
