@@ -117,7 +117,7 @@ fn ring_means(pixels: &[Vec3], size: usize, radius: f64, rings: usize) -> Vec<(f
         .collect()
 }
 
-/// A lens (an ellipsoid 0.1 thick at its centre, 0 at its rim) lit from
+/// A lens (an ellipsoid 0.04 thick at its centre, 0 at its rim) lit from
 /// behind: light crosses its rim more than its centre, and its far side is
 /// beyond the kernel everywhere but at the very rim, so the thickness crosses
 /// `auto`'s threshold over a band of rings and part of the lens goes to the
@@ -131,11 +131,11 @@ fn ring_means(pixels: &[Vec3], size: usize, radius: f64, rings: usize) -> Vec<(f
 fn no_seam_where_a_smooth_object_crosses_the_threshold() {
     let lens = Shape::Superquadric {
         exponents: (1.0, 1.0),
-        half_extents: Vec3::new(1.0, 1.0, 0.05),
+        half_extents: Vec3::new(1.0, 1.0, 0.02),
     };
-    // The centre is 2.2 diffusion lengths thick (0.046), past the opacity
-    // ramp (0.75 to 2); where the lens is under 0.75 of them (r > 0.94)
-    // everything goes to the walk.
+    // The centre is 16 transport free paths thick, at the top of the
+    // opacity ramp (6 to 16); where the lens is under 6 (r > 0.93) everything
+    // goes to the walk.
     let m = medium(400.0, 0.999, 0.0, 1.33);
     // Bright behind the lens (z < 0), dark in front: what is seen is transmitted.
     let behind = Environment::Map {

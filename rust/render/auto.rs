@@ -14,8 +14,10 @@
 //!   where walks are short. Slabs under 0.5 sigma_n and 4 mean free paths are
 //!   where it errs most against adding-doubling (up to 0.48 in reflectance);
 //!   and where the far side is beyond the kernel (past about 2 sigma_n) the
-//!   cubic describes a half-space, so light that would cross the part (a part
-//!   under a few diffusion lengths 1 / sqrt(3 sigma_a sigma_t')) is lost;
+//!   cubic describes a half-space, so light that would cross the part is
+//!   lost: a part under a few diffusion lengths 1 / sqrt(3 sigma_a sigma_t'),
+//!   or under a few transport mean free paths 1 / sigma_t' when it barely
+//!   absorbs (diffuse transmission 1 / (1 + 0.75 sigma_t' t));
 //! - **the descriptor**: how far the cubic's coefficients lie from the training
 //!   set's mean, in its standard deviations.
 //!
@@ -50,11 +52,17 @@ const OPTICAL_RAMP: (f64, f64) = (2.0, 8.0);
 /// kernel's cut-off is 3 sigma_n): 1 below, 0 above.
 const FAR_SIDE_RAMP: (f64, f64) = (1.5, 3.0);
 
-/// Thickness in diffusion lengths over which the part becomes opaque: diffuse
-/// transmission falls as about exp(-t / L), from 47% to 14% over the ramp.
-/// At 1.5 to 4 the soap scene sent half its queries to the walk, for twice
-/// the time and no change in its mean (both within 0.5% of volpath).
+/// Thickness over which the part becomes opaque, in units of the shorter of
+/// the diffusion length L and [`OPAQUE_FREE_PATHS`] transport mean free paths:
+/// diffuse transmission falls as about exp(-t / L), from 47% to 14% over the
+/// ramp, and without absorption as 1 / (1 + 0.75 sigma_t' t), 8% at 2 units.
+/// At 1.5 to 4 diffusion lengths the soap scene sent half its queries to the
+/// walk, for twice the time and no change in its mean (both within 0.5% of
+/// volpath).
 const OPAQUE_RAMP: (f64, f64) = (0.75, 2.0);
+
+/// Transport mean free paths per unit of the opacity ramp.
+const OPAQUE_FREE_PATHS: f64 = 8.0;
 
 /// Largest |z-score| of the descriptor's coefficients over which the
 /// descriptor ramp falls from 1 to 0.
@@ -87,10 +95,10 @@ pub struct ChannelChoice {
     /// Whether the walk can run at all; where it cannot, every query asks the model.
     walk_resolves: bool,
     /// The lengths thicknesses are measured in (scene units): sigma_n, the mean
-    /// free path, and the diffusion length (infinite without absorption).
+    /// free path, and the opacity length (see [`OPAQUE_RAMP`]).
     sigma_n: f64,
     free_path: f64,
-    diffusion_length: f64,
+    opacity_length: f64,
 }
 
 impl ChannelChoice {
@@ -103,7 +111,8 @@ impl ChannelChoice {
             walk_resolves,
             sigma_n: medium.sigma_n(),
             free_path: 1.0 / medium.sigma_t,
-            diffusion_length: 1.0 / (3.0 * medium.sigma_a() * medium.reduced_sigma_t()).sqrt(),
+            opacity_length: (1.0 / (3.0 * medium.sigma_a() * medium.reduced_sigma_t()).sqrt())
+                .min(OPAQUE_FREE_PATHS / medium.reduced_sigma_t()),
         };
         if !walk_resolves {
             return lengths(1.0);
@@ -126,7 +135,7 @@ impl ChannelChoice {
         }
         let kernels = thickness / self.sigma_n;
         let far_side_seen = 1.0 - smoothstep(kernels, FAR_SIDE_RAMP);
-        let opaque = smoothstep(thickness / self.diffusion_length, OPAQUE_RAMP);
+        let opaque = smoothstep(thickness / self.opacity_length, OPAQUE_RAMP);
         // Either keeps the model right: 1 - (1 - a)(1 - b), continuous in both.
         let crossing_ok = 1.0 - (1.0 - far_side_seen) * (1.0 - opaque);
         self.prior
@@ -189,16 +198,17 @@ mod tests {
     /// sees across, stay with the model.
     #[test]
     fn thickness_decides_between_kernel_view_and_transmission() {
-        // A backlit lens's medium: sigma_n 0.0054, diffusion length 0.046.
+        // A backlit lens's medium: sigma_n 0.0054, opacity length 0.02 (8 / sigma_t').
         let clear = ChannelChoice::new(&Medium::new(400.0, 0.999, 0.0).unwrap(), 1.33, true);
         assert_eq!(clear.prior, 1.0);
         assert_eq!(clear.with_thickness(0.0005), 0.0, "thinner than 0.2 sigma_n");
-        assert_eq!(clear.with_thickness(0.03), 0.0, "6 sigma_n, 0.66 diffusion lengths");
-        assert_eq!(clear.with_thickness(0.5), 1.0, "10 diffusion lengths: opaque");
-        // The taper's medium: sigma_n 0.14, diffusion length 2: seen across up to 1.5 sigma_n.
+        let crossed = clear.with_thickness(0.02);
+        assert!(crossed < 0.2, "3.7 sigma_n, 8 transport free paths: {crossed}");
+        assert_eq!(clear.with_thickness(0.5), 1.0, "opaque");
+        // The taper's medium: sigma_n 0.14, opacity length 0.4: seen across up to 1.5 sigma_n.
         let taper = ChannelChoice::new(&Medium::new(400.0, 0.99999, 0.95).unwrap(), 1.5, true);
         assert_eq!(taper.with_thickness(0.2), 1.0);
-        assert!(taper.with_thickness(0.4) < 0.1, "{}", taper.with_thickness(0.4));
+        assert!(taper.with_thickness(0.4) < 0.2, "{}", taper.with_thickness(0.4));
     }
 
     /// No seams: every ramp is continuous, with a bounded slope.
