@@ -144,21 +144,21 @@ impl ChannelChoice {
             * crossing_ok
     }
 
-    /// Whether the walk can run; where it cannot, the model answers every query.
-    pub fn walk_resolves(&self) -> bool {
-        self.walk_resolves
+    /// The probability of the second stage, for a query that passed the
+    /// first: 1 while every coefficient of its cubic is within
+    /// `FEATURE_RAMP.0` standard deviations of the training mean (`max_abs_z`),
+    /// 0 past `FEATURE_RAMP.1`.
+    pub fn with_descriptor(&self, max_abs_z: f64) -> f64 {
+        if !self.walk_resolves {
+            return 1.0;
+        }
+        1.0 - smoothstep(max_abs_z, FEATURE_RAMP)
     }
 
     /// Whether the model and the descriptors are needed at all.
     pub fn uses_model(&self) -> bool {
         self.prior > 0.0
     }
-}
-
-/// The descriptor's factor: 1 while every coefficient is within
-/// `FEATURE_RAMP.0` standard deviations of the training mean, 0 past `FEATURE_RAMP.1`.
-pub fn descriptor_factor(max_abs_z: f64) -> f64 {
-    1.0 - smoothstep(max_abs_z, FEATURE_RAMP)
 }
 
 #[cfg(test)]

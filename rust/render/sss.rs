@@ -27,7 +27,7 @@ use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
-use super::auto::{self, ChannelChoice};
+use super::auto::ChannelChoice;
 use super::bsdf::ExitLobe;
 use super::scene::{Scene, Surface};
 use crate::descriptor::{
@@ -71,10 +71,10 @@ impl Method {
         }
     }
 
-    /// Whether the method may need the descriptors fitted at the entries
-    /// (`auto` only for the media it may ask the model about).
+    /// Whether the method needs the descriptors fitted at the entries
+    /// (`auto` decides per medium: [`ChannelChoice::uses_model`]).
     pub fn needs_descriptors(self) -> bool {
-        matches!(self, Method::Auto | Method::Learned | Method::VolpathPoly)
+        matches!(self, Method::Learned | Method::VolpathPoly)
     }
 }
 
@@ -154,6 +154,26 @@ impl SssObject {
     }
 }
 
+/// Resolves the queries at `indices` as one batch by `resolve`, writing their
+/// exits into `exits` and their advanced random streams back into `queries`.
+fn resolve_subset(
+    queries: &mut [Query],
+    indices: &[usize],
+    exits: &mut [Exit],
+    resolve: impl FnOnce(&mut [Query]) -> Result<Vec<Exit>>,
+) -> Result<()> {
+    if indices.is_empty() {
+        return Ok(());
+    }
+    let mut batch: Vec<Query> = indices.iter().map(|&i| queries[i].clone()).collect();
+    let answers = resolve(&mut batch)?;
+    for ((&i, q), exit) in indices.iter().zip(batch).zip(answers) {
+        queries[i].rng = q.rng;
+        exits[i] = exit;
+    }
+    Ok(())
+}
+
 /// The largest distance of `poly`'s coefficients from the training mean, in
 /// standard deviations; `range` is the mean +/- [`TRAINING_SIGMAS`] std per coefficient.
 fn max_abs_z(poly: &Cubic, range: &[(f32, f32)]) -> f64 {
@@ -162,9 +182,9 @@ fn max_abs_z(poly: &Cubic, range: &[(f32, f32)]) -> f64 {
         .zip(range)
         .map(|(&c, &(lo, hi))| {
             let (lo, hi) = (f64::from(lo), f64::from(hi));
-            let half_width = 0.5 * (hi - lo) / TRAINING_SIGMAS;
-            if half_width > 0.0 {
-                (c - 0.5 * (lo + hi)).abs() / half_width
+            let std = 0.5 * (hi - lo) / TRAINING_SIGMAS;
+            if std > 0.0 {
+                (c - 0.5 * (lo + hi)).abs() / std
             } else {
                 0.0
             }
@@ -420,11 +440,10 @@ impl Subsurface {
         stats: &mut SssStats,
     ) -> Result<Vec<Exit>> {
         stats.queries += queries.len() as u64;
-        let needs_model = || Error::Other(format!("the {} method needs a model", self.method));
         match self.method {
             Method::Auto => self.resolve_auto(queries, model, stats),
             Method::Learned => {
-                let model = model.ok_or_else(needs_model)?;
+                let model = model.ok_or_else(|| self.missing_model())?;
                 let start = Instant::now();
                 let locals = self.local_polynomials(queries.iter())?;
                 stats.fits += start.elapsed();
@@ -473,11 +492,11 @@ impl Subsurface {
         let mut learned = vec![false; queries.len()];
         let mut model_locals = Vec::with_capacity(candidates.len());
         for (&i, local) in candidates.iter().zip(locals) {
-            let forced = self.channel(&queries[i]).1.choice.is_some_and(|c| !c.walk_resolves());
-            let p = match &self.training_range {
-                Some(range) if !forced => auto::descriptor_factor(max_abs_z(&local.poly, range)),
-                _ => 1.0,
-            };
+            let choice = self.channel(&queries[i]).1.choice.expect("auto decides every channel");
+            let p = self
+                .training_range
+                .as_ref()
+                .map_or(1.0, |range| choice.with_descriptor(max_abs_z(&local.poly, range)));
             learned[i] = draw(p, &mut queries[i].rng);
             if learned[i] {
                 model_locals.push(local);
@@ -489,23 +508,19 @@ impl Subsurface {
         let mut exits = vec![Exit::Lost; queries.len()];
         let (to_model, to_walk): (Vec<usize>, Vec<usize>) = (0..queries.len()).partition(|&i| learned[i]);
         if !to_model.is_empty() {
-            let model = model.ok_or_else(|| Error::Other("the auto method needs a model".into()))?;
-            let mut batch: Vec<Query> = to_model.iter().map(|&i| queries[i].clone()).collect();
-            let answers = self.resolve_learned(&mut batch, &model_locals, model, stats)?;
-            for ((&i, q), exit) in to_model.iter().zip(batch).zip(answers) {
-                queries[i].rng = q.rng;
-                exits[i] = exit;
-            }
+            let model = model.ok_or_else(|| self.missing_model())?;
+            resolve_subset(queries, &to_model, &mut exits, |batch| {
+                self.resolve_learned(batch, &model_locals, model, stats)
+            })?;
         }
-        if !to_walk.is_empty() {
-            let mut batch: Vec<Query> = to_walk.iter().map(|&i| queries[i].clone()).collect();
-            let answers = self.resolve_mesh_walk(&mut batch, false, stats);
-            for ((&i, q), exit) in to_walk.iter().zip(batch).zip(answers) {
-                queries[i].rng = q.rng;
-                exits[i] = exit;
-            }
-        }
+        resolve_subset(queries, &to_walk, &mut exits, |batch| {
+            Ok(self.resolve_mesh_walk(batch, false, stats))
+        })?;
         Ok(exits)
+    }
+
+    fn missing_model(&self) -> Error {
+        Error::Other(format!("the {} method needs a model", self.method))
     }
 
     fn channel(&self, q: &Query) -> (&SssObject, &Channel) {

@@ -14,39 +14,16 @@ import subprocess
 import numpy as np
 import pytest
 
+from bench.eval.unseen_meshes import icosphere
+
 SIGMA_T, ALBEDO = "20", "0.9"
-
-
-def icosphere(subdivisions):
-    t = (1 + 5**0.5) / 2
-    v = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
-         (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
-    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
-         (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
-         (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
-    v = [np.array(p, float) / np.linalg.norm(p) for p in v]
-    for _ in range(subdivisions):
-        midpoint, faces = {}, []
-
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in midpoint:
-                m = v[a] + v[b]
-                v.append(m / np.linalg.norm(m))
-                midpoint[key] = len(v) - 1
-            return midpoint[key]
-
-        for a, b, c in f:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        f = faces
-    return np.array(v, np.float32), np.array(f, np.int64)
 
 
 @pytest.fixture(scope="module")
 def shuffled_sphere():
     """Vertices and faces of an icosphere in a random order (2562 vertices)."""
     positions, faces = icosphere(4)
+    positions = positions.astype(np.float32)
     rng = np.random.default_rng(7)
     order = rng.permutation(len(positions))  # file vertex i is old vertex order[i]
     new_index = np.empty_like(order)
