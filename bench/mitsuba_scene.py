@@ -32,7 +32,7 @@ In Mitsuba terms (`mitsuba_dict`):
 | point / directional light | `point` intensity / `directional` irradiance |
 | spot light | `spot` (cutoff = outer cone, beam width = inner cone): Mitsuba's falloff between the cones differs from the project's |
 | camera (yfov, pixel (0, 0) top left) | `perspective`, fov_axis y, box filter, linear float EXR |
-| `render --sss volpath` | `volpath`, max_depth -1 (the walk inside is unbounded in both) |
+| `render --sss volpath` | `volpath`, max_depth -1 (the walk inside is unbounded in both); rr_depth 5 unless given (the project's walk instead ends by absorption, with probability 1 - albedo per event) |
 | units | `scale`: the scene `scale` times larger, sigma_t `scale` times smaller (Mitsuba's float32 ray offsets lose light in dense media at unit scale) |
 
 Meshes are written as binary PLY in world space (Mitsuba reads PLY and OBJ,
@@ -488,6 +488,7 @@ def mitsuba_dict(
     height: int,
     *,
     max_depth: int = -1,
+    rr_depth: int = 5,
     mask: list[str] | None = None,
     spp: int = 64,
     scale: float = 1.0,
@@ -498,6 +499,13 @@ def mitsuba_dict(
     `mask=[NAME, ...]`: the coverage scene of those meshes instead: every
     surface black, no lights but an area emitter of radiance 1 on each, path
     depth 1, so that a render is the fraction of each pixel that they cover.
+
+    `rr_depth`: the depth from which Mitsuba's Russian roulette runs (5, its
+    default). Its depth counts medium events, and each event past it survives
+    with probability at most 0.99, weighted up by the inverse: in a medium of
+    albedo 0.999 a walk of a thousand events returns rarely and heavily
+    weighted, as fireflies. A large value turns it off (the walk still ends
+    when it leaves the medium).
 
     `scale`: the scene in units `scale` times smaller (positions times
     `scale`, sigma_t divided by it, point and spot intensities times its
@@ -514,7 +522,7 @@ def mitsuba_dict(
         "type": "scene",
         "integrator": {"type": "path", "max_depth": 1}
         if mask
-        else {"type": "volpath", "max_depth": int(max_depth)},
+        else {"type": "volpath", "max_depth": int(max_depth), "rr_depth": int(rr_depth)},
         "sensor": {
             "type": "perspective",
             "fov_axis": "y",

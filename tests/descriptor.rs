@@ -257,7 +257,9 @@ fn degenerate_neighbourhoods_stay_finite() {
         assert!(finite(&f.poly), "sigma_n = {sigma_n}");
         assert!(
             f.poly.gradient(DVec3::ZERO).normalize().dot(DVec3::Z) > 0.99,
-            "sigma_n = {sigma_n}"
+            "sigma_n = {sigma_n}: gradient {} from {} kernel points",
+            f.poly.gradient(DVec3::ZERO),
+            f.kernel_points
         );
     }
     let cloud = sphere_cloud(1.0, 0.1, 1);

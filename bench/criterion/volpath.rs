@@ -2,7 +2,8 @@
 //! threaded, inside the exact polynomial and the triangle-mesh boundary of a
 //! sphere (radius 1, sigma_t = 5: 10 mean free paths across) and a slab
 //! (thickness 1, sigma_t = 10), at albedo 0.9 / 0.999 and g = 0 / 0.9, normal
-//! incidence, relative index of refraction eta = 1.5.
+//! incidence, relative index of refraction eta = 1.5. The mesh boundary runs
+//! with and without its [`Clearance`] (the same paths, fewer ray queries).
 //!
 //! `cargo bench --bench volpath`. Each iteration traces a fixed batch of
 //! [`BATCH`] paths from a seeded Pcg64Mcg (reseeded per iteration, so every
@@ -16,7 +17,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use sss::descriptor::Cubic;
 use sss::geometry::procedural::Shape;
-use sss::geometry::{Bvh, TriangleMesh};
+use sss::geometry::{Bvh, Clearance, TriangleMesh};
 use sss::volpath::walk::enter;
 use sss::volpath::{trace_path, Boundary, MeshBoundary, PathOutcome, PolyBoundary, WalkMedium};
 
@@ -92,7 +93,9 @@ fn random_walk(c: &mut Criterion) {
     let direction = enter(-DVec3::Z, DVec3::Z, ETA).expect("normal incidence");
     for geometry in geometries() {
         let bvh = Bvh::new(&geometry.mesh);
+        let clearance = Clearance::new(&geometry.mesh);
         let mesh_boundary = MeshBoundary::new(&geometry.mesh, &bvh, geometry.sigma_t);
+        let cleared = MeshBoundary::new(&geometry.mesh, &bvh, geometry.sigma_t).with_clearance(&clearance);
         let poly_boundary = PolyBoundary { poly: geometry.poly };
         let mut group = c.benchmark_group(format!("trace_path_{}", geometry.name));
         group.sample_size(10);
@@ -112,6 +115,16 @@ fn random_walk(c: &mut Criterion) {
                             &mesh_boundary,
                             medium,
                             mesh_boundary.entry_point(DVec3::ZERO, DVec3::Z),
+                            direction,
+                        ))
+                    })
+                });
+                group.bench_with_input(BenchmarkId::new("mesh+clearance", &parameter), &medium, |b, medium| {
+                    b.iter(|| {
+                        black_box(batch(
+                            &cleared,
+                            medium,
+                            cleared.entry_point(DVec3::ZERO, DVec3::Z),
                             direction,
                         ))
                     })

@@ -31,6 +31,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
+from bench.image_error import rel_mse, rmse, time_to_error  # noqa: E402
 from bench.common import (  # noqa: E402
     METHODS,
     ROOT,
@@ -61,14 +62,6 @@ def write_png(path: Path, rgb: np.ndarray) -> None:
     if not out.write(str(tmp)):
         sys.exit(f"{path}: {out.geterror()}")
     tmp.replace(path)
-
-
-def rel_mse(x: np.ndarray, reference: np.ndarray) -> float:
-    return float(np.mean((x - reference) ** 2 / (reference**2 + 1e-2)))
-
-
-def rmse(x: np.ndarray, reference: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((x - reference) ** 2)))
 
 
 def render(binary: Path, scene: Path, out: Path, args: list[str]) -> dict:
@@ -244,19 +237,6 @@ def bias_and_variance(rows: list[dict], key: str = "rel_mse_corrected") -> tuple
     if bias < 0:
         bias, c = 0.0, float(np.sum(e / t * (1 / t)) / np.sum((1 / t) ** 2))
     return float(bias), float(c)
-
-
-def time_to_error(rows: list[dict], target: float, key: str = "rel_mse_corrected") -> float | None:
-    """Render time at which the log-log interpolated error reaches `target`."""
-    rows = sorted(rows, key=lambda r: r["seconds"])
-    error = lambda r: max(r[key], 1e-12)
-    for lo, hi in zip(rows, rows[1:]):
-        if error(lo) >= target >= error(hi):
-            f = (np.log(target) - np.log(error(lo))) / (np.log(error(hi)) - np.log(error(lo)))
-            return float(np.exp(np.log(lo["seconds"]) + f * (np.log(hi["seconds"]) - np.log(lo["seconds"]))))
-    if rows and error(rows[0]) <= target:
-        return rows[0]["seconds"]
-    return None
 
 
 def tables(results: list[dict]) -> str:

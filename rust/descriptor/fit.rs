@@ -14,7 +14,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
-use super::poly::{monomial_gradients, monomials, Cubic, N_COEFFS};
+use super::poly::{monomial_gradients, monomials, Cubic, EXPONENTS, N_COEFFS};
 use crate::error::{Error, Result};
 use crate::geometry::{SurfaceSampler, TriangleMesh};
 
@@ -54,6 +54,13 @@ pub const N_GLOBAL: usize = 32;
 /// asks for more points than memory holds; beyond this, kernels are under-sampled
 /// (reported per fit as `kernel_points`) rather than the machine exhausted.
 pub const MAX_POINTS: usize = 1 << 22;
+
+/// Most kernel points a fit reads. Eq. 17's density puts about 56 points in
+/// the kernel of a flat surface, but its floor of 1024 points puts a whole
+/// small mesh inside one kernel, and every fit then reads a thousand. Past
+/// this many, a fit reads an even stride of them with weights scaled up to
+/// match: the same least squares from a sparser cloud.
+pub const MAX_KERNEL_POINTS: usize = 512;
 
 /// Oriented points b_i, n_i sampled uniformly by area on the boundary, a k-d tree
 /// over them, and the mesh-wide regularising points.
@@ -219,12 +226,15 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
     if neighbours.is_empty() {
         return Ok(planar_fit(cloud, x, local_from_world));
     }
+    let stride = neighbours.len().div_ceil(MAX_KERNEL_POINTS);
+    let read = || neighbours.iter().step_by(stride);
+    let scale = neighbours.len() as f64 / read().count() as f64;
 
     let mut normal = NormalEquations::default();
-    for n in &neighbours {
+    for n in read() {
         let i = n.item as usize;
         let b = scaled(DVec3::from(cloud.points[i]));
-        let w = (-0.5 * b.length_squared()).exp();
+        let w = scale * (-0.5 * b.length_squared()).exp();
         normal.add(b, local_from_world * cloud.normals[i], w);
     }
     for &(p, n) in &cloud.global {
@@ -242,7 +252,7 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
     let poly = Cubic(c);
 
     let (mut weight, mut value, mut angle) = (0.0, 0.0, 0.0);
-    for n in &neighbours {
+    for n in read() {
         let i = n.item as usize;
         let b = scaled(DVec3::from(cloud.points[i]));
         let w = (-0.5 * b.length_squared()).exp();
@@ -335,24 +345,50 @@ impl Default for NormalEquations {
     }
 }
 
+/// Per axis, the unknowns (coefficient index - 1) whose derivative along it
+/// can be nonzero, in ascending order: the 10 monomials holding that variable.
+/// A gradient row is zero elsewhere, so its products need only these pairs.
+const GRADIENT_SUPPORT: [[usize; 10]; 3] = {
+    let mut table = [[0; 10]; 3];
+    let mut axis = 0;
+    while axis < 3 {
+        let (mut k, mut n) = (1, 0);
+        while k < N_COEFFS {
+            if EXPONENTS[k][axis] > 0 {
+                table[axis][n] = k - 1;
+                n += 1;
+            }
+            k += 1;
+        }
+        axis += 1;
+    }
+    table
+};
+
 impl NormalEquations {
     #[inline]
     fn add(&mut self, b: DVec3, n: DVec3, w: f64) {
         let m = monomials(b);
-        let [gx, gy, gz] = monomial_gradients(b);
-        // Drop c_1: rows start at coefficient index 1.
-        let rows = [&m[1..], &gx[1..], &gy[1..], &gz[1..]];
-        let targets = [0.0, n.x, n.y, n.z];
-        for (row, target) in rows.iter().zip(targets) {
-            for i in 0..N {
+        // Drop c_1: rows start at coefficient index 1. The value row's target is 0.
+        let value = &m[1..];
+        for i in 0..N {
+            let wi = w * value[i];
+            if wi == 0.0 {
+                continue;
+            }
+            // The lower triangle only: all that the solve reads.
+            for (a, &r) in self.a[i][..=i].iter_mut().zip(value) {
+                *a += wi * r;
+            }
+        }
+        let gradients = monomial_gradients(b);
+        for ((g, support), target) in gradients.iter().zip(&GRADIENT_SUPPORT).zip(n.to_array()) {
+            let row = &g[1..];
+            for (s, &i) in support.iter().enumerate() {
                 let wi = w * row[i];
-                if wi == 0.0 {
-                    continue;
-                }
                 self.rhs[i] += wi * target;
-                // The lower triangle only: all that the solve reads.
-                for (a, &r) in self.a[i][..=i].iter_mut().zip(row.iter()) {
-                    *a += wi * r;
+                for &j in &support[..=s] {
+                    self.a[i][j] += wi * row[j];
                 }
             }
         }

@@ -33,9 +33,47 @@ pub const EXPONENTS: [[u8; 3]; N_COEFFS] = [
     [0, 0, 3],
 ];
 
+/// Coefficient index of x^a y^b z^c by [a][b][c]; u8::MAX past degree 3.
+/// A table, since the frame changes and translations of every query look
+/// indices up in their inner loops.
+const INDEX: [[[u8; 4]; 4]; 4] = {
+    let mut table = [[[u8::MAX; 4]; 4]; 4];
+    let mut k = 0;
+    while k < N_COEFFS {
+        let [a, b, c] = EXPONENTS[k];
+        table[a as usize][b as usize][c as usize] = k as u8;
+        k += 1;
+    }
+    table
+};
+
+/// For each monomial but the constant, (the monomial with the exponent of its
+/// first variable lowered, that variable): m_k = m_parent * variable.
+const PARENT: [(u8, u8); N_COEFFS] = {
+    let mut table = [(0, 0); N_COEFFS];
+    let mut k = 1;
+    while k < N_COEFFS {
+        let mut e = EXPONENTS[k];
+        let axis = if e[0] > 0 {
+            0
+        } else if e[1] > 0 {
+            1
+        } else {
+            2
+        };
+        e[axis] -= 1;
+        table[k] = (INDEX[e[0] as usize][e[1] as usize][e[2] as usize], axis as u8);
+        k += 1;
+    }
+    table
+};
+
 /// Coefficient index of x^a y^b z^c (a + b + c <= 3).
+#[inline]
 fn index_of(e: [u8; 3]) -> usize {
-    EXPONENTS.iter().position(|&x| x == e).expect("monomial of degree <= 3")
+    let k = INDEX[e[0] as usize][e[1] as usize][e[2] as usize];
+    debug_assert!(k != u8::MAX, "monomial of degree <= 3");
+    usize::from(k)
 }
 
 /// The monomials at p, in coefficient order.
@@ -190,26 +228,26 @@ impl Cubic {
     /// The polynomial about another origin: R(p) = self(p + d). Each monomial
     /// (x + d_x)^a (y + d_y)^b (z + d_z)^c expands by the binomial theorem.
     pub fn translated(&self, d: DVec3) -> Cubic {
-        let binomial = |n: u8, k: u8| {
-            [
-                [1.0, 0.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0, 0.0],
-                [1.0, 2.0, 1.0, 0.0],
-                [1.0, 3.0, 3.0, 1.0],
-            ][n as usize][k as usize]
-        };
-        let d = d.to_array();
+        const BINOMIAL: [[f64; 4]; 4] = [
+            [1.0, 0.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0, 0.0],
+            [1.0, 2.0, 1.0, 0.0],
+            [1.0, 3.0, 3.0, 1.0],
+        ];
+        // powers[axis][n] = d_axis^n
+        let powers = d.to_array().map(|v| [1.0, v, v * v, v * v * v]);
+        let term = |axis: usize, n: u8, k: u8| BINOMIAL[n as usize][k as usize] * powers[axis][(n - k) as usize];
         let mut c = [0.0; N_COEFFS];
-        for (&ck, e) in self.0.iter().zip(&EXPONENTS) {
-            for i in 0..=e[0] {
-                for j in 0..=e[1] {
-                    for l in 0..=e[2] {
-                        let factor = [(e[0], i), (e[1], j), (e[2], l)]
-                            .iter()
-                            .zip(d)
-                            .map(|(&(n, k), d)| binomial(n, k) * d.powi(i32::from(n - k)))
-                            .product::<f64>();
-                        c[index_of([i, j, l])] += ck * factor;
+        for (&ck, &[a, b, e]) in self.0.iter().zip(&EXPONENTS) {
+            if ck == 0.0 {
+                continue;
+            }
+            for i in 0..=a {
+                let x = ck * term(0, a, i);
+                for j in 0..=b {
+                    let xy = x * term(1, b, j);
+                    for l in 0..=e {
+                        c[index_of([i, j, l])] += xy * term(2, e, l);
                     }
                 }
             }
@@ -267,16 +305,17 @@ pub struct FrameChange(pub [[f64; N_COEFFS]; N_COEFFS]);
 impl FrameChange {
     pub fn new(old_from_new: DMat3) -> Self {
         let rows = [old_from_new.row(0), old_from_new.row(1), old_from_new.row(2)];
+        // m_k(old_from_new p) = m_parent(old_from_new p) (row_axis . p), built
+        // up by degree from the constant.
+        let mut columns = [[0.0; N_COEFFS]; N_COEFFS];
+        columns[0][0] = 1.0;
+        for k in 1..N_COEFFS {
+            let (parent, axis) = PARENT[k];
+            columns[k] = multiply_linear(&columns[parent as usize], rows[axis as usize]);
+        }
         let mut t = [[0.0; N_COEFFS]; N_COEFFS];
-        for (k, e) in EXPONENTS.iter().enumerate() {
-            let mut poly = [0.0; N_COEFFS];
-            poly[0] = 1.0;
-            for (axis, &power) in e.iter().enumerate() {
-                for _ in 0..power {
-                    poly = multiply_linear(&poly, rows[axis]);
-                }
-            }
-            for (row, &value) in t.iter_mut().zip(&poly) {
+        for (k, column) in columns.iter().enumerate() {
+            for (row, &value) in t.iter_mut().zip(column) {
                 row[k] = value;
             }
         }

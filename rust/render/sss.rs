@@ -34,7 +34,7 @@ use crate::descriptor::{
     in_incident_frame, project_local, smooth_point, Cubic, EntryFits, FitOptions, PrecomputeStats, N_COEFFS,
 };
 use crate::error::{Error, Result};
-use crate::geometry::{Bvh, TriangleMesh};
+use crate::geometry::{Bvh, Clearance, TriangleMesh};
 use crate::inference::ask::{self, Ask};
 use crate::inference::BssrdfModel;
 use crate::medium::Medium;
@@ -75,6 +75,11 @@ impl Method {
     /// (`auto` decides per medium: [`ChannelChoice::uses_model`]).
     pub fn needs_descriptors(self) -> bool {
         matches!(self, Method::Learned | Method::VolpathPoly)
+    }
+
+    /// Whether the method may walk inside the mesh (`auto` where the walk resolves).
+    pub fn walks_mesh(self) -> bool {
+        matches!(self, Method::Auto | Method::Volpath | Method::VolpathDiffuse)
     }
 }
 
@@ -132,6 +137,8 @@ pub struct SssObject {
     mesh: TriangleMesh,
     /// A BVH of this object alone: walks and projections see no other object.
     bvh: Bvh,
+    /// Distance bounds that let walks skip the BVH, for methods that walk the mesh.
+    clearance: Option<Clearance>,
     channels: Vec<Channel>,
     pub lobe: ExitLobe,
     /// Farthest a projection ray looks: the object's bounding-box diagonal.
@@ -282,6 +289,8 @@ impl Subsurface {
     /// `precompute_stats` and `SssStats::clamped_features` count the same.
     pub fn new(scene: &Scene, method: Method, seed: u64) -> Result<Self> {
         let mut objects = Vec::with_capacity(scene.objects.len());
+        // Objects whose walks run inside the mesh: they get a clearance grid.
+        let mut walked = Vec::with_capacity(scene.objects.len());
         let mut clamped = Vec::new();
         let mut warned = vec![false; scene.materials.len()];
         // The precompute's warnings, said once per material: those of its first
@@ -291,6 +300,7 @@ impl Subsurface {
             let material = &scene.materials[object.material];
             let Surface::Subsurface(medium) = &material.surface else {
                 objects.push(None);
+                walked.push(false);
                 continue;
             };
             let context = |e: Error| Error::file(&scene.source, format!("material '{}': {e}", material.name));
@@ -354,17 +364,25 @@ impl Subsurface {
                     choice,
                 });
             }
+            walked.push(method.walks_mesh() && walk_resolves);
             let (lo, hi) = object.mesh.bounds();
             objects.push(Some(SssObject {
                 material: material.name.clone(),
                 warned: AtomicBool::new(false),
                 bvh: Bvh::new(&object.mesh),
+                clearance: None,
                 mesh: object.mesh.clone(),
                 channels,
                 lobe: ExitLobe::new(medium.eta),
                 projection_range: (hi - lo).length(),
             }));
         }
+        // Built apart, in parallel: each is a sequential distance transform.
+        objects.par_iter_mut().zip(&walked).for_each(|(o, &walked)| {
+            if let (Some(o), true) = (o, walked) {
+                o.clearance = Some(Clearance::new(&o.mesh));
+            }
+        });
         Ok(Subsurface {
             method,
             objects,
@@ -705,7 +723,10 @@ impl Subsurface {
             .map(|q| {
                 let object = self.objects[q.object].as_ref().expect("queries name SSS objects");
                 let walk = &object.channels[q.channel].walk;
-                let boundary = MeshBoundary::new(&object.mesh, &object.bvh, walk.sigma_t);
+                let mut boundary = MeshBoundary::new(&object.mesh, &object.bvh, walk.sigma_t);
+                if let Some(clearance) = &object.clearance {
+                    boundary = boundary.with_clearance(clearance);
+                }
                 let start = boundary.entry_point(q.point.as_dvec3(), q.normal.as_dvec3());
                 let outcome = trace_path(&boundary, walk, start, q.direction.as_dvec3(), &mut q.rng);
                 let events = match outcome {

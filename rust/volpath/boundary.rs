@@ -9,7 +9,7 @@ use glam::DVec3;
 
 use crate::descriptor::Cubic;
 use crate::error::{Error, Result};
-use crate::geometry::{Bvh, TriangleMesh};
+use crate::geometry::{Bvh, Clearance, TriangleMesh};
 
 /// A crossing of the boundary from inside.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -124,6 +124,8 @@ impl Boundary for PolyBoundary {
 pub struct MeshBoundary<'a> {
     mesh: &'a TriangleMesh,
     bvh: &'a Bvh,
+    /// Where known, flights shorter than the clearance skip the BVH.
+    clearance: Option<&'a Clearance>,
     /// Offset from a hit point into the medium ([`MeshBoundary::new`]).
     epsilon: f64,
 }
@@ -170,7 +172,17 @@ impl<'a> MeshBoundary<'a> {
         MeshBoundary {
             mesh,
             bvh,
+            clearance: None,
             epsilon: (OFFSET_FREE_PATHS / sigma_t).clamp(OFFSET_FLOOR * magnitude, OFFSET_CEILING * magnitude),
+        }
+    }
+
+    /// The same boundary, skipping the ray query of flights that `clearance`
+    /// (of the same mesh) shows cannot reach the surface: the same walk, faster.
+    pub fn with_clearance(self, clearance: &'a Clearance) -> Self {
+        MeshBoundary {
+            clearance: Some(clearance),
+            ..self
         }
     }
 
@@ -182,6 +194,9 @@ impl<'a> MeshBoundary<'a> {
 
 impl Boundary for MeshBoundary<'_> {
     fn exit(&self, origin: DVec3, d: DVec3, t_max: f64) -> Flight {
+        if self.clearance.is_some_and(|c| t_max + self.epsilon < c.at(origin)) {
+            return Flight::Inside(t_max);
+        }
         // Look epsilon past the flight: a vertex closer than that to the surface
         // would start its next ray within f32 error of it.
         let limit = (t_max + self.epsilon).min(f64::from(f32::MAX)) as f32;
