@@ -184,7 +184,7 @@ def evaluate(name: str, a) -> dict:
                 ms.write_png(folder / f"{k}.png", image)
         for method in a.methods:
             image, stats = project_render(a, gltf, scratch / f"{method}.exr",
-                                          ["--sss", method, "--time-budget", str(budget), "--seed", "7"])  # fmt: skip
+                                          ["--sss", method, "--backend", "native", "--time-budget", str(budget), "--seed", "7"])  # fmt: skip
             runs.append({"method": method, "budget": budget, "spp": stats["spp"], "seconds": stats["seconds"],
                          "setup_seconds": stats["setup_seconds"], "rel_mse": rel_mse(image, ref)})  # fmt: skip
             if budget == a.map_budget:
@@ -200,7 +200,7 @@ def evaluate(name: str, a) -> dict:
         _, seconds = m.render(a.equal_spp, seed=3)
         equal[k] = {"seconds": seconds, "samples_per_second": pixels * a.equal_spp / seconds}
     for method in a.methods:
-        _, stats = project_render(a, gltf, scratch / f"{method}-equal.exr", ["--sss", method, "--spp", str(a.equal_spp), "--seed", "3"])
+        _, stats = project_render(a, gltf, scratch / f"{method}-equal.exr", ["--sss", method, "--backend", "native", "--spp", str(a.equal_spp), "--seed", "3"])
         equal[method] = {"seconds": stats["seconds"], "setup_seconds": stats["setup_seconds"],
                          "samples_per_second": pixels * a.equal_spp / stats["seconds"]}  # fmt: skip
 

@@ -42,9 +42,10 @@ struct Cli {
     /// in its domain and cheaper than the walk, else volpath)
     #[arg(long, value_parser = one_of::<Method>(Method::ALL.map(Method::name)), default_value = "auto")]
     sss: Method,
-    /// Inference backend of the learned model (auto: ONNX Runtime when its
+    /// Inference backend of the learned model: native (the default, the faster
+    /// at every batch size), onnx (ONNX Runtime), or auto (ONNX Runtime when its
     /// library is found, else native).
-    #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)), default_value = "auto")]
+    #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)), default_value = "native")]
     backend: BackendChoice,
     /// Model folder (ONNX graphs + model.json).
     #[arg(long, default_value = "models")]
