@@ -1,42 +1,46 @@
-"""This project's renderer against Mitsuba 3's volpath on the evaluation
-scenes: time to equal error and samples/s at equal spp, in one run (issue 36).
+"""This project's renderer against Mitsuba 3 on the evaluation scenes: time
+to equal error and samples/s at equal spp, in one run (issue 36).
 
     out/mitsuba-venv/bin/python bench/vs_mitsuba.py [--scenes default soap taper matrix torus] \\
-        [--budgets 1 2 4 8 16] [--methods auto learned volpath] [--reference-spp 512] [--references-only]
+        [--budgets 1 2 4 8 16] [--methods auto learned volpath] [--references-only]
 
 Runs under a Python that has `mitsuba` and `matplotlib` (a bench-only venv:
 `python3 -m venv out/mitsuba-venv && out/mitsuba-venv/bin/pip install mitsuba==3.9.1 matplotlib==3.11.2`);
 the project's `render` is target/release/render (or $CARGO_TARGET_DIR, or --render).
 
 Per scene (scenes/NAME.gltf; `torus` is written here: a tilted torus of
-albedo 0.999, g 0.5 and sigma_t 100 across its unit extent, the moderate
+albedo 0.999, g 0.5 and sigma_t 100 across its unit extent, a moderate
 density at which the walk is short enough to compete):
 1. `bench/mitsuba_scene.py` turns the glTF into a Mitsuba scene with the same
    geometry, media, lights and camera, rendered --mitsuba-scale (100) times
    larger with sigma_t as many times smaller (the same image; Mitsuba's
    float32 ray offsets lose light in dense media at unit scale).
-2. The reference: Mitsuba volpath at --reference-spp, in seeded chunks of 256
-   spp cached under out/vs_mitsuba/NAME/ (reruns resume; raising the count adds
-   chunks). Its own noise, from the chunks' spread, is subtracted from every
-   error below.
+2. The reference: this project's volpath at --reference-spp (1024), in
+   seeded chunks of 256 spp cached under out/vs_mitsuba/NAME/, the same
+   command and files as bench/eval/error_time.py's. Its noise, from the
+   chunks' spread, is subtracted from every error. Mitsuba's own volpath
+   (no roulette) at --mitsuba-reference-spp checks its mean: Mitsuba is the
+   independent renderer, but on the chromatic scenes its volpath is about 20
+   times noisier per sample than this project's, too noisy to judge errors by.
 3. The ladders, budgets in the outer loop so that machine noise falls on all
-   alike: each project method with `--time-budget B`, and Mitsuba at the spp
-   that its measured rate fits into B (each spp rendered once untimed first,
-   so that its kernels are compiled and cached; the compile time is Mitsuba's
-   set-up). Nothing but the references is cached: every run times both
-   renderers side by side.
-4. Samples/s at equal spp (--equal-spp): each project method and Mitsuba.
+   alike: each project method with `--time-budget B`, and each Mitsuba
+   integrator as passes of about half a second's worth of spp up to B (one
+   spp compiles once; a new seed compiles nothing; the compile is set-up).
+   Nothing but the references is cached: every run times both renderers
+   side by side.
+4. Samples/s at equal spp (--equal-spp), Mitsuba's kernels compiled first.
 
-Mitsuba runs twice: as it ships (`mitsuba`: Russian roulette from depth 5,
-where its depth counts medium events, so that long walks in bright media come
-back rarely and heavily weighted) and with the roulette off
-(`mitsuba-no-rr`), which is what a user would tune it to for such media. The
-reference is the latter; the target error is the better one's.
+Mitsuba runs three integrators: `mitsuba`, its volpath as it ships (Russian
+roulette from depth 5, where depth counts medium events, so that long walks
+in bright media come back rarely and heavily weighted); `mitsuba-no-rr`, the
+same with the roulette off, what a user would tune it to for such media; and
+`mitsuba-mis-no-rr`, volpathmis (spectral MIS, meant for chromatic media)
+with the roulette off. The target error is the best one's at the largest budget.
 
 relMSE is mean((x - r)^2 / (r^2 + 0.01)) over pixels and channels, as in
 bench/eval/error_time.py. "Time to Mitsuba's error" interpolates each ladder
-(log-log) to Mitsuba's error at its largest budget; set-up (descriptor
-work, model load; Mitsuba's scene load and kernel compile) is reported apart.
+(log-log) to that target; set-up (descriptor work, model load, the clearance
+grids; Mitsuba's scene load and kernel compiles) is reported apart.
 Writes bench/results/vs_mitsuba.{json,md,png}.
 """
 
@@ -60,11 +64,14 @@ from bench.image_error import rel_mse, time_to_error  # noqa: E402
 
 CHUNK = 256  # reference spp per seeded chunk
 TORUS = "torus"
-# Mitsuba's volpath as it ships (Russian roulette from depth 5, where depth
-# counts medium events) and with the roulette off, the better choice for long
-# walks in bright media (see mitsuba_scene.mitsuba_dict). The reference is the latter.
-MITSUBA = {"mitsuba": 5, "mitsuba-no-rr": 2**30}
-REFERENCE = "mitsuba-no-rr"
+# Mitsuba's integrators: volpath as it ships (Russian roulette from depth 5,
+# where depth counts medium events), with the roulette off (the better choice
+# for long walks in bright media; see mitsuba_scene.mitsuba_dict), and
+# volpathmis (spectral MIS, for chromatic media) with the roulette off.
+MITSUBA = {"mitsuba": ("volpath", 5), "mitsuba-no-rr": ("volpath", 2**30), "mitsuba-mis-no-rr": ("volpathmis", 2**30)}
+# Mitsuba's ladders render passes of about this many seconds' worth of spp:
+# one spp per configuration compiles once, and a new seed compiles nothing.
+PASS_SECONDS = 0.5
 
 
 def log(message: str) -> None:
@@ -104,21 +111,26 @@ def scene_file(name: str, folder: Path) -> Path:
 
 
 class Mitsuba:
-    """One scene loaded in Mitsuba, with its load and compile times."""
+    """One scene loaded in Mitsuba (one integrator configuration), with its
+    load time and the compile time of each spp it has rendered."""
 
-    def __init__(self, gltf: Path, folder: Path, rr_depth: int, a):
+    def __init__(self, gltf: Path, folder: Path, config: tuple[str, int], a):
         import mitsuba as mi
 
+        integrator, rr_depth = config
         start = time.time()
         d = ms.mitsuba_dict(ms.read_gltf(gltf), folder / "mitsuba", *a.res, scale=a.mitsuba_scale, rr_depth=rr_depth)
+        d["integrator"]["type"] = integrator
         self.scene = mi.load_dict(d)
         self.load_seconds = time.time() - start
         self.compiled: dict[int, float] = {}
 
     def render(self, spp: int, seed: int) -> tuple[np.ndarray, float]:
+        """One render, timed; its kernels compiled (and cached) first, untimed.
+        A new seed at the same spp compiles nothing."""
         import mitsuba as mi
 
-        if spp not in self.compiled:  # compile (and cache) this spp's kernels, untimed
+        if spp not in self.compiled:
             start = time.time()
             np.array(mi.render(self.scene, spp=spp, seed=10_000 + spp))
             self.compiled[spp] = time.time() - start
@@ -126,25 +138,64 @@ class Mitsuba:
         image = np.array(mi.render(self.scene, spp=spp, seed=seed), dtype=np.float64)
         return image, time.time() - start
 
+    def progressive(self, seconds: float, rate: float, seed: int) -> tuple[np.ndarray, float, int]:
+        """The mean of passes of PASS_SECONDS' worth of spp until `seconds`'
+        worth at `rate` spp/s: (image, time, spp)."""
+        spp = max(1, round(rate * PASS_SECONDS))
+        passes = max(1, round(seconds * rate / spp))
+        images, total = [], 0.0
+        for i in range(passes):
+            image, t = self.render(spp, seed * 1000 + i)
+            images.append(image)
+            total += t
+        return np.mean(images, axis=0), total, spp * passes
 
-def reference(mitsuba: Mitsuba, folder: Path, chunks: int, a) -> tuple[np.ndarray, float, dict]:
-    """The Mitsuba reference: the mean of `chunks` seeded chunks (cached), its
-    noise as relMSE (the variance of the mean, from their spread) and its record."""
+
+def chunk_stats(images: list[np.ndarray]) -> tuple[np.ndarray, float]:
+    """The mean of independent chunks and its noise as relMSE (the variance of
+    the mean, from their spread)."""
+    stack = np.stack(images)
+    mean = stack.mean(axis=0)
+    return mean, float(np.mean(stack.var(axis=0, ddof=1) / len(images) / (mean**2 + 1e-2)))
+
+
+def project_reference(gltf: Path, folder: Path, a) -> tuple[np.ndarray, float, dict]:
+    """This project's volpath at --reference-spp in chunks of 256 spp seeded
+    1000 (i + 1), cached as folder/reference-<i>.exr: the same command and
+    files as bench/eval/error_time.py's references."""
     images, seconds = [], 0.0
+    chunks = max(2, a.reference_spp // CHUNK)
     for i in range(chunks):
-        path = folder / f"reference-{REFERENCE}-x{a.mitsuba_scale:g}-{i}.exr"
+        path = folder / f"reference-{i}.exr"
+        meta = path.with_suffix(".json")
+        if not (path.exists() and meta.exists()):
+            _, stats = project_render(a, gltf, path, ["--sss", "volpath", "--spp", str(CHUNK), "--seed", str(1000 * (i + 1))])
+            write_json(meta, stats)
+            log(f"{folder.name}: volpath reference chunk {i + 1}/{chunks} {stats['seconds']:.1f} s")
+        images.append(ms.read_exr(path))
+        seconds += json.loads(meta.read_text())["seconds"]
+    mean, noise = chunk_stats(images)
+    return mean, noise, {"renderer": "volpath (this project)", "spp": chunks * CHUNK, "seconds": seconds, "rel_mse_noise": noise}
+
+
+def mitsuba_reference(mitsuba: Mitsuba, folder: Path, a) -> tuple[np.ndarray, float, dict]:
+    """Mitsuba's volpath without roulette at --mitsuba-reference-spp, in seeded
+    chunks (cached): the independent check of the reference's mean."""
+    images, seconds = [], 0.0
+    chunks = max(2, a.mitsuba_reference_spp // CHUNK)
+    for i in range(chunks):
+        path = folder / f"reference-mitsuba-no-rr-x{a.mitsuba_scale:g}-{i}.exr"
         meta = path.with_suffix(".json")
         if not (path.exists() and meta.exists()):
             image, t = mitsuba.render(CHUNK, seed=1000 * (i + 1))
             ms.write_exr(path, image)
             write_json(meta, {"spp": CHUNK, "seed": 1000 * (i + 1), "seconds": t, "variant": a.variant_set})
-            log(f"{folder.name}: reference chunk {i + 1}/{chunks} {t:.1f} s")
+            log(f"{folder.name}: Mitsuba reference chunk {i + 1}/{chunks} {t:.1f} s")
         images.append(ms.read_exr(path))
         seconds += json.loads(meta.read_text())["seconds"]
-    stack = np.stack(images)
-    mean = stack.mean(axis=0)
-    noise = float(np.mean(stack.var(axis=0, ddof=1) / chunks / (mean**2 + 1e-2)))
-    return mean, noise, {"spp": chunks * CHUNK, "seconds": seconds, "rel_mse_noise": noise, "variant": a.variant_set}
+    mean, noise = chunk_stats(images)
+    return mean, noise, {"renderer": "Mitsuba volpath, no roulette", "spp": chunks * CHUNK, "seconds": seconds,
+                         "rel_mse_noise": noise, "variant": a.variant_set}  # fmt: skip
 
 
 def project_render(a, gltf: Path, out: Path, args: list[str]) -> tuple[np.ndarray, dict]:
@@ -153,38 +204,47 @@ def project_render(a, gltf: Path, out: Path, args: list[str]) -> tuple[np.ndarra
     if result.returncode != 0:
         sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
     stats = json.loads(result.stdout.strip().splitlines()[-1])
+    stats["command"] = " ".join(command)
     return ms.read_exr(out), stats
+
+
+def image_means(image: np.ndarray) -> list[float]:
+    return [float(x) for x in image.mean(axis=(0, 1))]
 
 
 def evaluate(name: str, a) -> dict:
     folder = a.out / name
     folder.mkdir(parents=True, exist_ok=True)
     gltf = scene_file(name, folder)
-    mitsuba = {k: Mitsuba(gltf, folder, rr, a) for k, rr in MITSUBA.items()}
-    ref, noise, ref_record = reference(mitsuba[REFERENCE], folder, max(2, a.reference_spp // CHUNK), a)
+    mitsuba = {k: Mitsuba(gltf, folder, config, a) for k, config in MITSUBA.items()}
+    ref, noise, ref_record = project_reference(gltf, folder, a)
+    check, _, check_record = mitsuba_reference(mitsuba["mitsuba-no-rr"], folder, a)
+    # Whole-image mean per channel of Mitsuba's reference over this project's.
+    check_record["mean_ratio"] = [m / r for m, r in zip(image_means(check), image_means(ref))]
     ms.write_png(folder / "reference.png", ref)
+    ms.write_png(folder / "reference-mitsuba.png", check)
     if a.references_only:
-        return {"scene": name, "reference": ref_record}
+        return {"scene": name, "reference": ref_record, "mitsuba_reference": check_record}
 
-    # Mitsuba's rates at a small spp, to size its ladders.
+    # Mitsuba's rates at a small spp, to size its passes.
     rate = {}
     for k, m in mitsuba.items():
-        _, t = m.render(4, seed=1)
-        rate[k] = 4 / max(t, 1e-3)  # spp per second
+        _, t = m.render(2, seed=1)
+        rate[k] = 2 / max(t, 1e-3)  # spp per second
     scratch = folder / "scratch"
     scratch.mkdir(exist_ok=True)
     runs = []
     for budget in a.budgets:
         for k, m in mitsuba.items():
-            spp = max(1, round(budget * rate[k]))
-            image, seconds = m.render(spp, seed=7)
-            runs.append({"method": k, "budget": budget, "spp": spp, "seconds": seconds,
-                         "setup_seconds": m.load_seconds + m.compiled[spp], "rel_mse": rel_mse(image, ref)})  # fmt: skip
+            image, seconds, spp = m.progressive(budget, rate[k], seed=int(budget * 10))
+            setup = m.load_seconds + sum(m.compiled.values())
+            runs.append({"method": k, "budget": budget, "spp": spp, "seconds": seconds, "setup_seconds": setup,
+                         "rel_mse": rel_mse(image, ref)})  # fmt: skip
             if budget == a.map_budget:
                 ms.write_png(folder / f"{k}.png", image)
         for method in a.methods:
-            image, stats = project_render(a, gltf, scratch / f"{method}.exr",
-                                          ["--sss", method, "--backend", "native", "--time-budget", str(budget), "--seed", "7"])  # fmt: skip
+            args = ["--sss", method, "--backend", "native", "--time-budget", str(budget), "--seed", "7"]
+            image, stats = project_render(a, gltf, scratch / f"{method}.exr", args)
             runs.append({"method": method, "budget": budget, "spp": stats["spp"], "seconds": stats["seconds"],
                          "setup_seconds": stats["setup_seconds"], "rel_mse": rel_mse(image, ref)})  # fmt: skip
             if budget == a.map_budget:
@@ -193,18 +253,20 @@ def evaluate(name: str, a) -> dict:
     for r in runs:
         r["rel_mse_corrected"] = r["rel_mse"] - noise
 
-    # Samples/s at equal spp, back to back.
+    # Samples/s at equal spp, back to back (Mitsuba's kernels compiled first).
     pixels = a.res[0] * a.res[1]
     equal = {}
     for k, m in mitsuba.items():
         _, seconds = m.render(a.equal_spp, seed=3)
         equal[k] = {"seconds": seconds, "samples_per_second": pixels * a.equal_spp / seconds}
     for method in a.methods:
-        _, stats = project_render(a, gltf, scratch / f"{method}-equal.exr", ["--sss", method, "--backend", "native", "--spp", str(a.equal_spp), "--seed", "3"])
+        args = ["--sss", method, "--backend", "native", "--spp", str(a.equal_spp), "--seed", "3"]
+        _, stats = project_render(a, gltf, scratch / f"{method}-equal.exr", args)
         equal[method] = {"seconds": stats["seconds"], "setup_seconds": stats["setup_seconds"],
-                         "samples_per_second": pixels * a.equal_spp / stats["seconds"]}  # fmt: skip
+                         "samples_per_second": pixels * a.equal_spp / stats["seconds"],
+                         "projection_share": stats.get("projection_seconds", 0.0) / stats["seconds"]}  # fmt: skip
 
-    # The target: the better Mitsuba's error at the largest budget.
+    # The target: the best Mitsuba's error at the largest budget.
     top = min((r for r in runs if r["method"] in MITSUBA and r["budget"] == max(a.budgets)),
               key=lambda r: r["rel_mse_corrected"])  # fmt: skip
     target = top["rel_mse_corrected"]
@@ -216,8 +278,8 @@ def evaluate(name: str, a) -> dict:
         reach[method] = {"seconds": t, "setup_seconds": setup,
                          "speed_up": None if t is None else top["seconds"] / t,
                          "speed_up_with_setup": None if t is None else (top["seconds"] + top["setup_seconds"]) / (t + setup)}  # fmt: skip
-    return {"scene": name, "reference": ref_record, "target_method": top["method"], "target": target,
-            "target_seconds": top["seconds"], "runs": runs, "equal_spp": equal, "reach": reach,
+    return {"scene": name, "reference": ref_record, "mitsuba_reference": check_record, "target_method": top["method"],
+            "target": target, "target_seconds": top["seconds"], "runs": runs, "equal_spp": equal, "reach": reach,
             "mitsuba_setup": {k: {"load_seconds": m.load_seconds, "compile_seconds": m.compiled} for k, m in mitsuba.items()}}  # fmt: skip
 
 
@@ -225,10 +287,19 @@ def markdown(results: list[dict], a) -> str:
     methods = [*MITSUBA, *a.methods]
     out = [
         f"{a.res[0]}x{a.res[1]}; Mitsuba {a.mitsuba_version} {a.variant_set}, {a.threads} threads, at "
-        f"{a.mitsuba_scale:g}x scale; references: Mitsuba volpath without roulette, "
-        f"{results[0]['reference']['spp']} spp; {machine()}. `mitsuba` is its volpath as it ships "
-        "(roulette from depth 5), `mitsuba-no-rr` with the roulette off.\n",
-        f"Time to reach the better Mitsuba's error at its {max(a.budgets):g} s budget (render time; the "
+        f"{a.mitsuba_scale:g}x scale; reference: this project's volpath, {results[0]['reference']['spp']} spp; "
+        f"{machine()}.\n",
+        "Mitsuba's reference (volpath without roulette) against this project's, whole-image mean per channel, "
+        "and the two references' own noise (relMSE of the mean):\n",
+        "| scene | Mitsuba / project R | G | B | Mitsuba spp | Mitsuba noise | project noise |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in results:
+        c, r = s["mitsuba_reference"], s["reference"]
+        out.append(f"| {s['scene']} | " + " | ".join(f"{x:.4f}" for x in c["mean_ratio"])
+                   + f" | {c['spp']} | {c['rel_mse_noise']:.2e} | {r['rel_mse_noise']:.2e} |")  # fmt: skip
+    out += [
+        f"\nTime to reach the best Mitsuba's error at its {max(a.budgets):g} s budget (render time; the "
         "speed-up against that Mitsuba's time, then with each renderer's set-up added):\n",
         "| scene | target | " + " | ".join(methods) + " |",
         "|---|---|" + "---|" * len(methods),
@@ -240,7 +311,7 @@ def markdown(results: list[dict], a) -> str:
             cells.append("not reached" if r["seconds"] is None else
                          f"{r['seconds']:.2f} s ({r['speed_up']:.1f}x; {r['speed_up_with_setup']:.1f}x)")  # fmt: skip
         out.append(f"| {s['scene']} | {s['target_method']} {s['target']:.2e} | " + " | ".join(cells) + " |")
-    out.append(f"\nSamples/s at {a.equal_spp} spp, back to back (in brackets: relative to `mitsuba`, then to `mitsuba-no-rr`):\n")
+    out.append(f"\nSamples/s at {a.equal_spp} spp, back to back (in brackets: relative to each Mitsuba integrator, in the order of the columns):\n")
     out.append("| scene | " + " | ".join(methods) + " |")
     out.append("|---|" + "---|" * len(methods))
     for s in results:
@@ -270,14 +341,14 @@ def plot(results: list[dict], path: Path, methods: list[str]) -> None:
     for ax, s in zip(axes[0], results):
         for m in [*MITSUBA, *methods]:
             rows = sorted((r for r in s["runs"] if r["method"] == m), key=lambda r: r["seconds"])
-            style = {"mitsuba": ("k", "-"), "mitsuba-no-rr": ("k", "--")}.get(m, (None, "-"))
+            style = {"mitsuba": ("k", "-"), "mitsuba-no-rr": ("k", "--"), "mitsuba-mis-no-rr": ("k", ":")}.get(m, (None, "-"))
             ax.loglog([r["seconds"] for r in rows], [max(r["rel_mse_corrected"], 1e-6) for r in rows], marker="o",
                       ms=3, color=style[0], ls=style[1], label=m)  # fmt: skip
         ax.axhline(s["target"], color="grey", ls=":", lw=1)
         ax.set_title(s["scene"])
         ax.set_xlabel("render time (s)")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].set_ylabel("relMSE vs Mitsuba reference")
+    axes[0][0].set_ylabel("relMSE vs the volpath reference")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
@@ -290,8 +361,9 @@ def main() -> None:
     parser.add_argument("--budgets", type=float, nargs="+", default=[1, 2, 4, 8, 16])
     parser.add_argument("--map-budget", type=float, default=8)
     parser.add_argument("--res", type=int, nargs=2, default=[160, 120])
-    parser.add_argument("--reference-spp", type=int, default=512)
-    parser.add_argument("--equal-spp", type=int, default=16)
+    parser.add_argument("--reference-spp", type=int, default=1024, help="spp of this project's volpath reference")
+    parser.add_argument("--mitsuba-reference-spp", type=int, default=512, help="spp of Mitsuba's check of it")
+    parser.add_argument("--equal-spp", type=int, default=8)
     parser.add_argument("--references-only", action="store_true", help="render (or resume) the references, then stop")
     parser.add_argument("--variant", default="auto", help="Mitsuba variant; auto: llvm_ad_rgb if LLVM loads, else scalar_rgb")
     parser.add_argument("--mitsuba-scale", type=float, default=100.0)
