@@ -123,25 +123,36 @@ class Mitsuba:
         d["integrator"]["type"] = integrator
         self.scene = mi.load_dict(d)
         self.load_seconds = time.time() - start
+        # Per spp rendered: the first call's time less the timed call's, its compile.
         self.compiled: dict[int, float] = {}
+        self.pass_spp: int | None = None
 
     def render(self, spp: int, seed: int) -> tuple[np.ndarray, float]:
         """One render, timed; its kernels compiled (and cached) first, untimed.
         A new seed at the same spp compiles nothing."""
         import mitsuba as mi
 
+        first = None
         if spp not in self.compiled:
             start = time.time()
             np.array(mi.render(self.scene, spp=spp, seed=10_000 + spp))
-            self.compiled[spp] = time.time() - start
+            first = time.time() - start
         start = time.time()
         image = np.array(mi.render(self.scene, spp=spp, seed=seed), dtype=np.float64)
-        return image, time.time() - start
+        seconds = time.time() - start
+        if first is not None:
+            self.compiled[spp] = max(first - seconds, 0.0)
+        return image, seconds
+
+    def setup_seconds(self) -> float:
+        """Scene load and the compile of the ladders' pass kernel."""
+        return self.load_seconds + self.compiled.get(self.pass_spp, 0.0)
 
     def progressive(self, seconds: float, rate: float, seed: int) -> tuple[np.ndarray, float, int]:
         """The mean of passes of PASS_SECONDS' worth of spp until `seconds`'
         worth at `rate` spp/s: (image, time, spp)."""
         spp = max(1, round(rate * PASS_SECONDS))
+        self.pass_spp = spp
         passes = max(1, round(seconds * rate / spp))
         images, total = [], 0.0
         for i in range(passes):
@@ -237,7 +248,7 @@ def evaluate(name: str, a) -> dict:
     for budget in a.budgets:
         for k, m in mitsuba.items():
             image, seconds, spp = m.progressive(budget, rate[k], seed=int(budget * 10))
-            setup = m.load_seconds + sum(m.compiled.values())
+            setup = m.setup_seconds()
             runs.append({"method": k, "budget": budget, "spp": spp, "seconds": seconds, "setup_seconds": setup,
                          "rel_mse": rel_mse(image, ref)})  # fmt: skip
             if budget == a.map_budget:
@@ -269,13 +280,16 @@ def evaluate(name: str, a) -> dict:
     # The target: the best Mitsuba's error at the largest budget.
     top = min((r for r in runs if r["method"] in MITSUBA and r["budget"] == max(a.budgets)),
               key=lambda r: r["rel_mse_corrected"])  # fmt: skip
-    target = top["rel_mse_corrected"]
+    # Noise subtraction can take an error to or below 0, where log-log
+    # interpolation has no meaning: floor it.
+    target = max(top["rel_mse_corrected"], 1e-6)
     reach = {}
     for method in [*MITSUBA, *a.methods]:
-        rows = [r for r in runs if r["method"] == method]
+        rows = sorted((r for r in runs if r["method"] == method), key=lambda r: r["seconds"])
         t = time_to_error(rows, target)
         setup = float(np.median([r["setup_seconds"] for r in rows]))
-        reach[method] = {"seconds": t, "setup_seconds": setup,
+        # Already below the target at the smallest budget: the time is an upper bound.
+        reach[method] = {"seconds": t, "setup_seconds": setup, "bound": rows[0]["rel_mse_corrected"] <= target,
                          "speed_up": None if t is None else top["seconds"] / t,
                          "speed_up_with_setup": None if t is None else (top["seconds"] + top["setup_seconds"]) / (t + setup)}  # fmt: skip
     return {"scene": name, "reference": ref_record, "mitsuba_reference": check_record, "target_method": top["method"],
@@ -300,7 +314,8 @@ def markdown(results: list[dict], a) -> str:
                    + f" | {c['spp']} | {c['rel_mse_noise']:.2e} | {r['rel_mse_noise']:.2e} |")  # fmt: skip
     out += [
         f"\nTime to reach the best Mitsuba's error at its {max(a.budgets):g} s budget (render time; the "
-        "speed-up against that Mitsuba's time, then with each renderer's set-up added):\n",
+        "speed-up against that Mitsuba's time, then with each renderer's set-up added; <= and >= where a "
+        "method was below the target at its smallest budget already):\n",
         "| scene | target | " + " | ".join(methods) + " |",
         "|---|---|" + "---|" * len(methods),
     ]
@@ -308,8 +323,9 @@ def markdown(results: list[dict], a) -> str:
         cells = []
         for m in methods:
             r = s["reach"][m]
+            le, ge = ("<= ", ">= ") if r.get("bound") else ("", "")
             cells.append("not reached" if r["seconds"] is None else
-                         f"{r['seconds']:.2f} s ({r['speed_up']:.1f}x; {r['speed_up_with_setup']:.1f}x)")  # fmt: skip
+                         f"{le}{r['seconds']:.2f} s ({ge}{r['speed_up']:.1f}x; {ge}{r['speed_up_with_setup']:.1f}x)")  # fmt: skip
         out.append(f"| {s['scene']} | {s['target_method']} {s['target']:.2e} | " + " | ".join(cells) + " |")
     out.append(f"\nSamples/s at {a.equal_spp} spp, back to back (in brackets: relative to each Mitsuba integrator, in the order of the columns):\n")
     out.append("| scene | " + " | ".join(methods) + " |")

@@ -958,3 +958,34 @@ fn run_cost_per_path_does_not_grow_with_the_mesh() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// A clearance grid changes which flights ask the BVH, never the walk: the
+/// same outcomes, bit for bit, for paths in a dense torus with and without it.
+#[test]
+fn the_clearance_leaves_every_path_as_it_was() {
+    use sss::geometry::Clearance;
+    use sss::volpath::MeshBoundary;
+    let mesh = Shape::Torus {
+        major: 1.0,
+        minor: 0.35,
+    }
+    .mesh(4)
+    .unwrap();
+    let bvh = Bvh::new(&mesh);
+    let clearance = Clearance::new(&mesh);
+    let medium = WalkMedium::new(100.0, 0.999, 0.5, 1.33).unwrap();
+    let plain = MeshBoundary::new(&mesh, &bvh, medium.sigma_t);
+    let cleared = MeshBoundary::new(&mesh, &bvh, medium.sigma_t).with_clearance(&clearance);
+    // Entries on the outer equator, heading in.
+    let start = plain.entry_point(DVec3::new(1.35, 0.0, 0.0), DVec3::X);
+    let direction = sss::volpath::walk::enter(DVec3::new(-1.0, 0.3, 0.1).normalize(), DVec3::X, 1.33).unwrap();
+    let (mut a, mut b) = (Pcg64Mcg::seed_from_u64(seed(41)), Pcg64Mcg::seed_from_u64(seed(41)));
+    let mut exits = 0;
+    for _ in 0..2000 {
+        let x = trace_path(&plain, &medium, start, direction, &mut a);
+        let y = trace_path(&cleared, &medium, start, direction, &mut b);
+        assert_eq!(format!("{x:?}"), format!("{y:?}"));
+        exits += usize::from(matches!(x, PathOutcome::Exit { .. }));
+    }
+    assert!(exits > 1000, "{exits} exits");
+}

@@ -439,6 +439,51 @@ fn solve_ldlt(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<([f64; N], f64)> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The sparse products of the gradient rows give exactly the dense
+    /// lower-triangle accumulation they replaced, bit for bit.
+    #[test]
+    fn sparse_normal_equations_match_the_dense_ones() {
+        fn dense(eq: &mut NormalEquations, b: DVec3, n: DVec3, w: f64) {
+            let m = monomials(b);
+            let [gx, gy, gz] = monomial_gradients(b);
+            for (row, target) in [&m[1..], &gx[1..], &gy[1..], &gz[1..]].iter().zip([0.0, n.x, n.y, n.z]) {
+                for i in 0..N {
+                    let wi = w * row[i];
+                    if wi == 0.0 {
+                        continue;
+                    }
+                    eq.rhs[i] += wi * target;
+                    for (a, &r) in eq.a[i][..=i].iter_mut().zip(row.iter()) {
+                        *a += wi * r;
+                    }
+                }
+            }
+        }
+        let mut rng = Pcg64Mcg::seed_from_u64(8);
+        let (mut sparse, mut reference) = (NormalEquations::default(), NormalEquations::default());
+        for k in 0..500 {
+            // Some points on the axes and at the origin, where monomials vanish exactly.
+            let mut b = DVec3::new(rng.random(), rng.random(), rng.random()) * 6.0 - 3.0;
+            if k % 7 == 0 {
+                b.y = 0.0;
+            }
+            if k % 11 == 0 {
+                b = DVec3::ZERO;
+            }
+            let n = DVec3::new(rng.random(), rng.random(), rng.random()).normalize();
+            let w = rng.random::<f64>();
+            sparse.add(b, n, w);
+            dense(&mut reference, b, n, w);
+        }
+        for i in 0..N {
+            assert_eq!(sparse.rhs[i].to_bits(), reference.rhs[i].to_bits(), "rhs {i}");
+            for j in 0..=i {
+                assert_eq!(sparse.a[i][j].to_bits(), reference.a[i][j].to_bits(), "a[{i}][{j}]");
+            }
+        }
+    }
 
     #[test]
     fn ldlt_solves_a_random_spd_system() {
