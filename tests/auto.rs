@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use glam::{Affine3A, Vec3};
 use sss::geometry::procedural::Shape;
+use sss::inference::ModelSource;
 use sss::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
 use sss::render::{Method, RenderOptions, Renderer};
 
@@ -62,7 +63,7 @@ fn auto_loads_no_model_where_nothing_asks_it() {
     ] {
         let s = scene(sphere(), m, white.clone());
         let options = RenderOptions {
-            model: PathBuf::from("/nonexistent/model"),
+            model: ModelSource::Dir(PathBuf::from("/nonexistent/model")),
             ..RenderOptions::fixed(Method::Auto, [8, 8], 2, 1, &model_dir())
         };
         let mut renderer = Renderer::new(&s, options).expect("no model is needed");
@@ -88,7 +89,7 @@ fn auto_asks_the_model_for_dense_media() {
     assert!(stats.backend.is_some());
     assert!(stats.sss.learned_share() > 0.95, "{}", stats.sss.learned_share());
     let missing = RenderOptions {
-        model: PathBuf::from("/nonexistent/model"),
+        model: ModelSource::Dir(PathBuf::from("/nonexistent/model")),
         ..options
     };
     let err = Renderer::new(&s, missing).err().expect("the model is needed");

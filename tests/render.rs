@@ -1,13 +1,15 @@
 //! The renderer's physics and bookkeeping, on scenes built in code: the
 //! furnace (no energy gain, volpath exact), method agreement on a sphere,
-//! determinism across thread counts, skipping what a scene does not use, and
+//! determinism across thread counts, the stratified sampler's gain and its
+//! agreement with independent sampling, skipping what a scene does not use, and
 //! the `render` binary's refusal of bad arguments.
 
 use std::path::PathBuf;
 
 use glam::{Affine3A, Vec3};
 use sss::geometry::procedural::Shape;
-use sss::inference::BackendChoice;
+use sss::inference::{BackendChoice, ModelSource};
+use sss::render::sampler::SamplerKind;
 use sss::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
 use sss::render::{Method, RenderOptions, Renderer};
 
@@ -165,22 +167,22 @@ fn deterministic_across_thread_counts() {
     }
 }
 
+/// A medium for tests that need some SSS material on the sphere.
+const PLAIN_MEDIUM: SubsurfaceMedium = SubsurfaceMedium {
+    sigma_t: [10.0; 3],
+    albedo: [0.9; 3],
+    g: 0.0,
+    eta: 1.0,
+};
+
 /// A scene without subsurface materials loads no model and precomputes
 /// nothing: it renders with the model folder pointing nowhere and the ONNX
 /// backend requested. The same settings fail on an SSS scene, so the test can fail.
 #[test]
 fn no_subsurface_loads_no_model() {
-    let mut scene = sphere_scene(
-        SubsurfaceMedium {
-            sigma_t: [10.0; 3],
-            albedo: [0.9; 3],
-            g: 0.0,
-            eta: 1.0,
-        },
-        1.0,
-    );
+    let mut scene = sphere_scene(PLAIN_MEDIUM, 1.0);
     let mut o = options(Method::Learned, 2, 8);
-    o.model = PathBuf::from("/nonexistent/model");
+    o.model = ModelSource::Dir(PathBuf::from("/nonexistent/model"));
     o.backend = BackendChoice::Onnx;
     let err = Renderer::new(&scene, o.clone())
         .err()
@@ -196,6 +198,73 @@ fn no_subsurface_loads_no_model() {
     // A white-lit diffuse sphere of albedo 0.5 in a white furnace: exactly 0.5 on average.
     let (mean, se) = disc_mean(&film.pixels(), 8, 0);
     assert!((mean - 0.5).abs() < 4.0 * se + 1e-3, "{mean} +- {se}");
+}
+
+/// A diffuse sphere of albedo 0.5 in a white furnace is 0.5 in every pixel
+/// of its disc, so each pixel's error is known. At 16 spp the stratified
+/// sampler's mean squared error is under 0.7 of independent sampling's (it was
+/// 0.22: the light and lobe samples of the first bounces are a net per
+/// pixel); and both are unbiased, their disc means within 4 standard
+/// errors of 0.5.
+#[test]
+fn zsobol_lowers_the_error_of_a_furnace_and_keeps_its_mean() {
+    let mut scene = sphere_scene(PLAIN_MEDIUM, 1.0);
+    scene.materials[0].surface = Surface::Diffuse {
+        albedo: Vec3::splat(0.5),
+    };
+    let size = 32;
+    let mse = |sampler: SamplerKind| {
+        let mut o = options(Method::Volpath, 16, size);
+        o.sampler = sampler;
+        let (pixels, _) = render(&scene, o);
+        let (mean, se) = disc_mean(&pixels, size, 0);
+        assert!((mean - 0.5).abs() < 4.0 * se + 1e-4, "{sampler}: {mean} +- {se}");
+        let c = size as f32 / 2.0;
+        let disc: Vec<f64> = (0..size * size)
+            .filter(|&i| {
+                let (x, y) = ((i % size) as f32 + 0.5 - c, (i / size) as f32 + 0.5 - c);
+                (x * x + y * y).sqrt() < 0.6 * c
+            })
+            .map(|i| (f64::from(pixels[i as usize].x) - 0.5).powi(2))
+            .collect();
+        disc.iter().sum::<f64>() / disc.len() as f64
+    };
+    let (stratified, independent) = (mse(SamplerKind::ZSobol), mse(SamplerKind::Independent));
+    eprintln!("furnace MSE: zsobol {stratified:.3e}, independent {independent:.3e}");
+    assert!(
+        stratified < 0.7 * independent,
+        "zsobol {stratified} vs independent {independent}"
+    );
+}
+
+/// The two samplers render the tiny scene (floor, area light, SSS objects)
+/// alike, per method: block means within 5 combined standard errors plus 1%.
+#[test]
+fn the_samplers_agree_on_the_tiny_scene() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let scene = sss::render::gltf_scene::load(&root.join("scenes/tiny.gltf"), &Default::default()).unwrap();
+    let (width, height) = (48, 36);
+    for method in [Method::Learned, Method::Volpath] {
+        let blocks: Vec<Vec<(f64, f64)>> = SamplerKind::ALL
+            .into_iter()
+            .map(|sampler| {
+                let mut o = options(method, 32, width);
+                o.height = height;
+                o.sampler = sampler;
+                let (pixels, _) = render(&scene, o);
+                block_means(&pixels, width as usize, height as usize, 12)
+            })
+            .collect();
+        for (i, (&(a, sa), &(b, sb))) in blocks[0].iter().zip(&blocks[1]).enumerate() {
+            let tolerance = 5.0 * (sa * sa + sb * sb).sqrt() + 0.01 * b;
+            assert!(
+                (a - b).abs() <= tolerance,
+                "{method}: block {} channel {}: zsobol {a} vs independent {b} (tolerance {tolerance})",
+                i / 3,
+                i % 3
+            );
+        }
+    }
 }
 
 /// Block means (12 x 12 pixel blocks) of an image per channel, with the
@@ -289,7 +358,9 @@ fn out_of_range_descriptors_are_clamped() {
 #[test]
 fn render_cli_refuses_bad_input() {
     let missing = std::env::temp_dir().join(format!("sss-render-cli-{}/none.gltf", std::process::id()));
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 7] = [
+        (&["--env", "1,x,2"], "--env 1,x,2"),
+        (&["--env", "1,1,1", "--env-strength", "nan"], "--env-strength NaN"),
         (&["--spp", "0"], "--spp"),
         (&["--res", "0"], "--res 0"),
         (&["--time-budget", "nan"], "--time-budget NaN"),
@@ -308,4 +379,36 @@ fn render_cli_refuses_bad_input() {
             "{args:?}: {stderr}"
         );
     }
+}
+
+/// `render` takes its model from the binary, so it renders the learned
+/// method from a folder that holds no `models/`; `--model` still overrides
+/// it, and a folder without a model is named in the error.
+#[test]
+fn render_finds_its_model_from_any_folder() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let folder = std::env::temp_dir().join(format!("sss-render-anywhere-{}", std::process::id()));
+    std::fs::create_dir_all(&folder).unwrap();
+    let scene = root.join("scenes/tiny.gltf");
+    let run = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_render"))
+            .current_dir(&folder)
+            .arg(&scene)
+            .args(["--sss", "learned", "--spp", "1", "--res", "8", "6", "--out", "image"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = run(&[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(folder.join("image.exr").is_file());
+    let out = run(&["--model", root.join("models").to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = run(&["--model", "no-such-model"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("no-such-model/model.json"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&folder).unwrap();
 }

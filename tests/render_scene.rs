@@ -7,7 +7,7 @@ use glam::{Affine3A, Vec3};
 use serde_json::{json, Value};
 use sss::geometry::procedural::Shape;
 use sss::geometry::TriangleMesh;
-use sss::render::gltf_scene::{load, LoadOptions};
+use sss::render::gltf_scene::{load, EnvironmentOverride, EnvironmentSource, LoadOptions};
 use sss::render::scene::{Environment, PunctualLight, Scene, SubsurfaceMedium, Surface};
 use sss::scenes;
 use sss::scenes::writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
@@ -538,20 +538,80 @@ fn malformed_accessors_and_node_graphs_are_refused() {
     );
 }
 
+/// A file without a perspective camera is framed from +z: the camera sits on
+/// the bounds' centre line, out of the bounds, and the bounding sphere fits
+/// its view. `camera` picks one of several, and one past the last is refused.
 #[test]
-fn cameras_are_required_and_perspective() {
+fn cameras_are_picked_or_made() {
     let no_camera = |j: &mut Value| {
         j.as_object_mut().unwrap().remove("cameras");
         for node in j["nodes"].as_array_mut().unwrap() {
             node.as_object_mut().unwrap().remove("camera");
         }
     };
-    refuses("no-camera", no_camera, &["no camera"]);
     let orthographic = |j: &mut Value| {
         j["cameras"][0] = json!({ "type": "orthographic",
             "orthographic": { "xmag": 1.0, "ymag": 1.0, "znear": 0.1, "zfar": 10.0 } })
     };
-    refuses("orthographic", orthographic, &["orthographic"]);
+    for (name, edit) in [
+        ("no-camera", &no_camera as &dyn Fn(&mut Value)),
+        ("orthographic", &orthographic),
+    ] {
+        let path = edited(name, edit);
+        let scene = load(&path, &LoadOptions::default()).unwrap();
+        let eye = scene.camera.world_from_camera.translation;
+        let points: Vec<Vec3> = scene
+            .objects
+            .iter()
+            .flat_map(|o| o.mesh.positions.iter().copied())
+            .collect();
+        let (lo, hi) = points
+            .iter()
+            .fold((points[0], points[0]), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        let (centre, radius) = (0.5 * (lo + hi), 0.5 * (hi - lo).length());
+        assert!(
+            (eye.x - centre.x).abs() < 1e-4 && (eye.y - centre.y).abs() < 1e-4,
+            "{name}: {eye}"
+        );
+        let distance = eye.z - centre.z;
+        assert!(distance > radius, "{name}: inside the bounds");
+        let half_angle = (radius / distance).asin();
+        assert!(
+            (2.0 * half_angle - scene.camera.yfov).abs() < 1e-4,
+            "{name}: the view does not fit the bounds"
+        );
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+    let two_cameras = edited("two-cameras", |j| {
+        let cameras = j["cameras"].as_array_mut().unwrap();
+        let mut second = cameras[0].clone();
+        second["perspective"]["yfov"] = json!(0.25);
+        cameras.push(second);
+        let nodes = j["nodes"].as_array_mut().unwrap();
+        nodes.push(json!({ "camera": 1, "translation": [0.0, 0.0, 9.0] }));
+        let index = nodes.len() - 1;
+        j["scenes"][0]["nodes"].as_array_mut().unwrap().push(json!(index));
+    });
+    let pick = |camera| {
+        load(
+            &two_cameras,
+            &LoadOptions {
+                camera,
+                ..Default::default()
+            },
+        )
+    };
+    assert_ne!(pick(None).unwrap().camera.yfov, 0.25);
+    let second = pick(Some(1)).unwrap().camera;
+    assert_eq!((second.yfov, second.world_from_camera.translation.z), (0.25, 9.0));
+    assert_fails(
+        &two_cameras,
+        &LoadOptions {
+            camera: Some(2),
+            ..Default::default()
+        },
+        &["--camera 2", "2 perspective cameras"],
+    );
 }
 
 #[test]
@@ -624,11 +684,45 @@ fn out_of_range_media_are_refused() {
     std::fs::remove_dir_all(glass.parent().unwrap()).unwrap();
 }
 
+/// A file where nothing emits is lit by a white environment; an environment
+/// given to the loader replaces the file's, and one that emits nothing
+/// either is refused.
 #[test]
-fn a_scene_must_emit_light() {
-    refuses(
-        "dark",
-        |j| j["materials"][2].as_object_mut().unwrap().retain(|k, _| k == "name"),
+fn a_dark_scene_is_lit_and_the_environment_can_be_given() {
+    let dark = edited("dark", |j| {
+        j["materials"][2].as_object_mut().unwrap().retain(|k, _| k == "name")
+    });
+    let scene = load(&dark, &LoadOptions::default()).unwrap();
+    assert!(matches!(scene.environment, Some(Environment::Constant(c)) if c == Vec3::ONE));
+    let given = |source, strength| LoadOptions {
+        environment: Some(EnvironmentOverride { source, strength }),
+        ..Default::default()
+    };
+    let scene = load(&dark, &given(EnvironmentSource::Color(Vec3::new(0.5, 1.0, 0.0)), 2.0)).unwrap();
+    assert!(matches!(scene.environment, Some(Environment::Constant(c)) if c == Vec3::new(1.0, 2.0, 0.0)));
+    let sky = dark.with_file_name("sky.exr");
+    exr::prelude::write_rgb_file(&sky, 4, 2, |x, _| (x as f32, 1.0, 0.5)).unwrap();
+    let scene = load(&dark, &given(EnvironmentSource::Map(sky.clone()), 3.0)).unwrap();
+    assert!(matches!(
+        scene.environment,
+        Some(Environment::Map {
+            width: 4,
+            height: 2,
+            strength: 3.0,
+            ..
+        })
+    ));
+    let message = load(
+        &dark,
+        &given(EnvironmentSource::Map(dark.with_file_name("none.hdr")), 1.0),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(message.contains("none.hdr"), "{message}");
+    assert_fails(
+        &dark,
+        &given(EnvironmentSource::Color(Vec3::ZERO), 1.0),
         &["nothing emits light"],
     );
     let negative = |j: &mut Value| j["materials"][2]["emissiveFactor"] = json!([-1.0, 0.0, 0.0]);
@@ -658,7 +752,10 @@ fn sss_meshes_must_be_closed_and_are_wound_outward() {
     let boundary = open.topology().boundary_edges;
     assert_eq!(boundary, 4);
     let path = with_mesh("open", &open);
-    let lenient = LoadOptions { allow_open_sss: true };
+    let lenient = LoadOptions {
+        allow_open_sss: true,
+        ..Default::default()
+    };
     let scene = load(&path, &lenient).unwrap();
     assert_eq!(scene.objects[3].mesh.indices.len(), open.indices.len());
     assert_fails(

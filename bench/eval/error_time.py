@@ -9,8 +9,9 @@ For each scene:
    noise is measured from their spread (the variance of the mean, as relMSE),
    so it can be compared with the errors it judges.
 2. Every method (learned with each backend, volpath, volpath-diffuse,
-   volpath-poly) at each time budget of the ladder, budgets in the outer loop
-   so that machine noise spreads over all methods alike (cached per render).
+   volpath-poly) with each sampler of --samplers at each time budget of the
+   ladder, budgets in the outer loop so that machine noise spreads over all
+   methods alike (cached per render).
 3. relMSE (mean of (x - r)^2 / (r^2 + 0.01), channels averaged) and RMSE
    against the reference; a log-log plot per scene, error maps at one budget,
    and bench/results/error_time.json.
@@ -23,6 +24,7 @@ image, so the script resumes where it stopped.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -112,47 +114,44 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
     write_png(folder / "reference.png", reference ** (1 / 2.2))
 
     runs = []
-    for budget in a.budgets:
-        for method, backend in METHODS:
-            name = f"{method}-{backend}-{budget:g}s.exr"
-            stats = render(
-                binary,
-                scene,
-                folder / name,
-                ["--sss", method, "--backend", backend, "--time-budget", str(budget), "--seed", "7", *res],
-            )
-            image = read_exr(folder / name)
-            runs.append(
-                {
-                    "method": method,
-                    "backend": backend,
-                    "ran_backend": stats.get("backend"),
-                    "budget": budget,
-                    "seconds": stats["seconds"],
-                    "setup_seconds": stats["setup_seconds"],
-                    "spp": stats["spp"],
-                    "rel_mse": rel_mse(image, reference),
-                    "rmse": rmse(image, reference),
-                    "rel_l2": float(np.linalg.norm(image - reference) / np.linalg.norm(reference)),
-                    "projection_misses": stats["projection_misses"],
-                    "bssrdf_queries": stats["bssrdf_queries"],
-                }
-            )
-            if budget == a.map_budget:
-                write_png(folder / f"error-{method}-{backend}.png", error_map(image, reference))
-                write_png(folder / f"{method}-{backend}.png", image ** (1 / 2.2))
+    for budget, (method, backend), sampler in itertools.product(a.budgets, METHODS, a.samplers):
+        name = f"{method}-{backend}-{sampler}-{budget:g}s.exr"
+        args = ["--sss", method, "--backend", backend, "--sampler", sampler, "--time-budget", str(budget)]
+        stats = render(binary, scene, folder / name, [*args, "--seed", "7", *res])
+        image = read_exr(folder / name)
+        runs.append(
+            {
+                "method": method,
+                "backend": backend,
+                "sampler": sampler,
+                "ran_backend": stats.get("backend"),
+                "budget": budget,
+                "seconds": stats["seconds"],
+                "setup_seconds": stats["setup_seconds"],
+                "spp": stats["spp"],
+                "rel_mse": rel_mse(image, reference),
+                "rmse": rmse(image, reference),
+                "rel_l2": float(np.linalg.norm(image - reference) / np.linalg.norm(reference)),
+                "projection_misses": stats["projection_misses"],
+                "bssrdf_queries": stats["bssrdf_queries"],
+            }
+        )
+        if budget == a.map_budget and sampler == a.samplers[0]:
+            write_png(folder / f"error-{method}-{backend}.png", error_map(image, reference))
+            write_png(folder / f"{method}-{backend}.png", image ** (1 / 2.2))
     for r in runs:
         r["rel_mse_corrected"] = r["rel_mse"] - reference_noise
     # The paper's Fig. 10 reports relative L2 error at 256 spp: the same here.
     fixed = []
     if scene_name in a.fixed_spp_scenes:
         for method in ("volpath-poly", "learned", "volpath-diffuse", "volpath"):
-            name = f"{method}-{a.fixed_spp}spp.exr"
+            name = f"{method}-{a.samplers[0]}-{a.fixed_spp}spp.exr"
             stats = render(
                 binary,
                 scene,
                 folder / name,
-                ["--sss", method, "--backend", "native", "--spp", str(a.fixed_spp), "--seed", "11", *res],
+                ["--sss", method, "--backend", "native", "--sampler", a.samplers[0], "--spp", str(a.fixed_spp),
+                 "--seed", "11", *res],
             )
             image = read_exr(folder / name)
             fixed.append(
@@ -165,11 +164,12 @@ def evaluate_scene(binary: Path, scene_name: str, a: argparse.Namespace) -> dict
                 }
             )
     top = max(a.budgets)
-    seconds = {(r["method"], r["backend"]): r["seconds"] for r in runs if r["budget"] == top}
+    sampler = a.samplers[0]
+    seconds = {(r["method"], r["backend"]): r["seconds"] for r in runs if r["budget"] == top and r["sampler"] == sampler}
     compared = {}
     if {("learned", "native"), ("volpath-poly", "native")} <= set(seconds):
-        learned_path = folder / f"learned-native-{top:g}s.exr"
-        poly_path = folder / f"volpath-poly-native-{top:g}s.exr"
+        learned_path = folder / f"learned-native-{sampler}-{top:g}s.exr"
+        poly_path = folder / f"volpath-poly-native-{sampler}-{top:g}s.exr"
         compared["learned_vs_poly"] = {
             "rel_mse": rel_mse(read_exr(learned_path), read_exr(poly_path)),
             "learned_seconds": seconds[("learned", "native")],
@@ -210,12 +210,15 @@ def plot(results: list[dict], path: Path) -> None:
 
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False)
     for ax, scene in zip(axes[0], results):
-        for method, backend in METHODS:
-            rows = [r for r in scene["runs"] if (r["method"], r["backend"]) == (method, backend)]
+        samplers = list(dict.fromkeys(r["sampler"] for r in scene["runs"]))
+        for k, ((method, backend), sampler) in enumerate(itertools.product(METHODS, samplers)):
+            rows = [r for r in scene["runs"] if key(r) == (method, backend, sampler)]
             if not rows:
                 continue
-            label = f"{method} ({backend})" if method == "learned" else method
-            ax.loglog([r["seconds"] for r in rows], [r["rel_mse"] for r in rows], "o-", label=label, ms=3)
+            style = "o-" if sampler == samplers[0] else "s--"
+            colour = f"C{k // len(samplers)}"
+            ax.loglog([r["seconds"] for r in rows], [r["rel_mse"] for r in rows], style, color=colour,
+                      label=label(method, backend, sampler), ms=3)
         ax.axhline(scene["reference"]["rel_mse_noise"], color="grey", ls=":", lw=1, label="reference noise")
         ax.set_title(scene["scene"])
         ax.set_xlabel("render time (s)")
@@ -224,6 +227,23 @@ def plot(results: list[dict], path: Path) -> None:
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
+
+
+def key(run: dict) -> tuple[str, str, str]:
+    return run["method"], run["backend"], run.get("sampler", "independent")
+
+
+def label(method: str, backend: str, sampler: str) -> str:
+    name = f"{method} ({backend})" if method == "learned" else method
+    return name if sampler == "zsobol" else f"{name} [{sampler}]"
+
+
+def reach(rows: list[dict], target: float) -> tuple[float | None, bool]:
+    """The time to `target` (None: not reached), and whether it is only an
+    upper bound: the ladder was already below the target at its first budget."""
+    t = time_to_error(rows, target)
+    first = min(rows, key=lambda r: r["seconds"])
+    return t, t is not None and first["rel_mse_corrected"] <= target
 
 
 def bias_and_variance(rows: list[dict], key: str = "rel_mse_corrected") -> tuple[float, float]:
@@ -253,31 +273,51 @@ def tables(results: list[dict]) -> str:
             "keeps both.\n"
         )
         budgets = sorted({r["budget"] for r in scene["runs"]})
-        rows_of = {k: [r for r in scene["runs"] if (r["method"], r["backend"]) == k] for k in METHODS}
+        samplers = list(dict.fromkeys(r["sampler"] for r in scene["runs"]))
+        keys = [(m, b, s) for (m, b), s in itertools.product(METHODS, samplers)]
+        rows_of = {k: [r for r in scene["runs"] if key(r) == k] for k in keys}
         rows_of = {k: v for k, v in rows_of.items() if v}
         out.append("| method | " + " | ".join(f"relMSE @ {b:g} s" for b in budgets) + " | spp @ max | bias (t -> inf) |")
         out.append("|---|" + "---|" * (len(budgets) + 2))
         for k, rows in rows_of.items():
             by_budget = {r["budget"]: r for r in rows}
             bias, _ = bias_and_variance(rows)
-            label = f"{k[0]} ({k[1]})" if k[0] == "learned" else k[0]
             cells = " | ".join(
                 f"{by_budget[b]['rel_mse_corrected']:.2e}" if b in by_budget else "-" for b in budgets
             )
-            out.append(f"| {label} | {cells} | {by_budget[budgets[-1]]['spp']} | {bias:.2e} |")
-        volpath = rows_of[("volpath", "native")]
+            out.append(f"| {label(*k)} | {cells} | {by_budget[budgets[-1]]['spp']} | {bias:.2e} |")
+        # The target: volpath's error at the largest budget, with independent
+        # numbers where that sampler ran, so that the samplers race to one error.
+        base = "independent" if "independent" in samplers else samplers[0]
+        volpath = rows_of[("volpath", "native", base)]
         target = min(r["rel_mse_corrected"] for r in volpath)
         t_volpath = time_to_error(volpath, target)
-        out.append(f"\nTime to reach volpath's error at its largest budget ({target:.2e}):\n")
-        out.append("| method | time s | speed-up vs volpath |")
-        out.append("|---|---|---|")
-        for k, rows in rows_of.items():
-            t = time_to_error(rows, target)
-            label = f"{k[0]} ({k[1]})" if k[0] == "learned" else k[0]
-            if t is None:
-                out.append(f"| {label} | not reached (bias) | - |")
-            else:
-                out.append(f"| {label} | {t:.2f} | {t_volpath / t:.1f}x |")
+        out.append(f"\nTime to reach volpath's error at its largest budget with the {base} sampler ({target:.2e}):\n")
+        out.append("| method | " + " | ".join(f"{s} time s | {s} speed-up vs volpath" for s in samplers)
+                   + (f" | {samplers[0]} vs {base} |" if len(samplers) > 1 else " |"))
+        out.append("|---|" + "---|---|" * len(samplers) + ("---|" if len(samplers) > 1 else ""))
+        for method, backend in METHODS:
+            reached = {s: reach(rows_of[(method, backend, s)], target)
+                       for s in samplers if (method, backend, s) in rows_of}
+            if not reached:
+                continue
+            cells = []
+            for s in samplers:
+                t, bound = reached.get(s, (None, False))
+                le, ge = ("<= ", ">= ") if bound else ("", "")
+                cells.append(f"{le}{t:.2f} | {ge}{t_volpath / t:.1f}x" if t is not None else "not reached | -")
+            ratio = ""
+            if len(samplers) > 1:
+                (t0, b0), (t1, b1) = reached.get(samplers[0], (None, False)), reached.get(base, (None, False))
+                if t0 is not None and t1 is None and not b0 and (method, backend, base) in rows_of:
+                    # The other never got there: it would take longer than its whole ladder.
+                    top = max(r["seconds"] for r in rows_of[(method, backend, base)])
+                    ratio = f" | > {top / t0:.2f}x sooner"
+                elif t0 is None or t1 is None or (b0 and b1):
+                    ratio = " | -"
+                else:
+                    ratio = f" | {'>= ' if b0 else '<= ' if b1 else ''}{t1 / t0:.2f}x sooner"
+            out.append(f"| {label(method, backend, samplers[0])} | " + " | ".join(cells) + ratio + " |")
         out.append("")
         if scene.get("fixed_spp"):
             out.append(f"At {scene['fixed_spp'][0]['spp']} spp (the paper's Fig. 10 budget), relative L2 error:\n")
@@ -310,6 +350,8 @@ def main() -> None:
     )
     parser.add_argument("--fixed-spp", type=int, default=256)
     parser.add_argument("--fixed-spp-scenes", nargs="*", default=["taper"])
+    parser.add_argument("--samplers", nargs="+", default=["zsobol"], choices=["zsobol", "independent"],
+                        help="the first also makes the error maps and the fixed-spp renders")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "eval")
     parser.add_argument("--json", type=Path, default=ROOT / "bench" / "results" / "error_time.json")
     parser.add_argument("--methods", nargs="+", default=[f"{m}-{b}" for m, b in METHODS],

@@ -10,8 +10,9 @@ use std::time::Duration;
 
 use clap::Parser;
 use names::one_of;
-use sss::inference::BackendChoice;
-use sss::render::gltf_scene::{self, LoadOptions};
+use sss::inference::{BackendChoice, ModelSource};
+use sss::render::gltf_scene::{self, EnvironmentOverride, EnvironmentSource, LoadOptions};
+use sss::render::sampler::SamplerKind;
 use sss::render::{Method, RenderOptions, Renderer};
 use sss::{Error, Result};
 
@@ -47,14 +48,19 @@ struct Cli {
     /// library is found, else native).
     #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)), default_value = "native")]
     backend: BackendChoice,
-    /// Model folder (ONNX graphs + model.json).
-    #[arg(long, default_value = "models")]
-    model: PathBuf,
+    /// Model folder (model.json and its ONNX graphs); default: the model
+    /// compiled into this binary (models/ when it was built).
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Where each path's random numbers come from: zsobol (Owen-scrambled
+    /// Sobol points, stratified per pixel) or independent (a PCG stream).
+    #[arg(long, value_parser = one_of::<SamplerKind>(SamplerKind::ALL.map(SamplerKind::name)), default_value = "zsobol")]
+    sampler: SamplerKind,
     /// Longest path, in scattering events.
     #[arg(long, default_value_t = 64)]
     max_depth: u32,
@@ -64,6 +70,17 @@ struct Cli {
     /// Accept open meshes with a subsurface material (with a warning).
     #[arg(long)]
     allow_open: bool,
+    /// Render through the file's Nth perspective camera, from 0 in node order
+    /// (default: the first; a file without one is framed from +z).
+    #[arg(long, value_name = "N")]
+    camera: Option<usize>,
+    /// Light the scene with this environment instead of the file's: a radiance
+    /// map (.exr or .hdr, equirectangular) or a colour R,G,B.
+    #[arg(long, value_name = "FILE|R,G,B")]
+    env: Option<String>,
+    /// Scale of --env.
+    #[arg(long, value_name = "S", default_value_t = 1.0, requires = "env")]
+    env_strength: f32,
     /// Print the statistics as one JSON object instead of the summary line.
     #[arg(long)]
     json: bool,
@@ -80,15 +97,44 @@ fn main() -> ExitCode {
     }
 }
 
+/// `--env SPEC`: three comma-separated numbers are a colour, anything else a file.
+fn environment(spec: &str, strength: f32) -> Result<EnvironmentOverride> {
+    let source = if spec.contains(',') {
+        let values: Vec<f32> = spec
+            .split(',')
+            .map(|v| v.trim().parse::<f32>())
+            .collect::<std::result::Result<_, _>>()
+            .ok()
+            .filter(|v: &Vec<f32>| v.len() == 3 && v.iter().all(|x| x.is_finite() && *x >= 0.0))
+            .ok_or_else(|| Error::Other(format!("--env {spec}: expected a file or R,G,B of three numbers >= 0")))?;
+        EnvironmentSource::Color(glam::Vec3::from_slice(&values))
+    } else {
+        EnvironmentSource::Map(PathBuf::from(spec))
+    };
+    if !(strength.is_finite() && strength >= 0.0) {
+        return Err(Error::Other(format!(
+            "--env-strength {strength}: expected a finite value >= 0"
+        )));
+    }
+    Ok(EnvironmentOverride { source, strength })
+}
+
 fn run(cli: Cli) -> Result<()> {
     let threads = cli
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     sss::init_threads(threads)?;
+    let environment = cli
+        .env
+        .as_deref()
+        .map(|spec| environment(spec, cli.env_strength))
+        .transpose()?;
     let scene = gltf_scene::load(
         &cli.scene,
         &LoadOptions {
             allow_open_sss: cli.allow_open,
+            camera: cli.camera,
+            environment,
         },
     )?;
     let width = cli.res[0];
@@ -118,8 +164,9 @@ fn run(cli: Cli) -> Result<()> {
         time_budget,
         max_depth: cli.max_depth,
         seed: cli.seed,
+        sampler: cli.sampler,
         method,
-        model: cli.model,
+        model: cli.model.map_or(ModelSource::Shipped, ModelSource::Dir),
         backend: cli.backend,
         threads,
         progress: true,
@@ -142,6 +189,7 @@ fn run(cli: Cli) -> Result<()> {
         let json = serde_json::json!({
             "scene": cli.scene,
             "method": method.name(),
+            "sampler": cli.sampler.name(),
             "backend": stats.backend,
             "width": width,
             "height": height,

@@ -24,7 +24,7 @@ use std::path::Path;
 use crate::dataset::FEATURES;
 use crate::error::{Error, Result};
 use mlp::Isa;
-pub use model::{ModelFiles, Nets, SurfaceSteps, EXIT, LATENT, Z};
+pub use model::{GraphFile, ModelFiles, ModelSource, Nets, SurfaceSteps, EXIT, LATENT, Z};
 use onnx_runtime::OrtGraph;
 
 /// The learned model, batched. Batch size B is implied by the output lengths.
@@ -203,12 +203,12 @@ impl OrtBackend {
         // Reading the networks also checks that the graphs hold what model.json names.
         let nets = files.networks()?;
         let scale = files
-            .scale_graph()
-            .map(|path| OrtGraph::load(&path, threads))
+            .scale_graph()?
+            .map(|graph| OrtGraph::load(&graph, threads))
             .transpose()?;
         Ok(OrtBackend {
-            features: OrtGraph::load(&files.features_graph(), threads)?,
-            decoder: OrtGraph::load(&files.decoder_graph(), threads)?,
+            features: OrtGraph::load(&files.features_graph()?, threads)?,
+            decoder: OrtGraph::load(&files.decoder_graph()?, threads)?,
             scale,
             surface: files.metadata.surface,
             macs: nets.macs(),

@@ -2,7 +2,12 @@
 //! beside `features.onnx` and `decoder.onnx`, and `scale.onnx` where
 //! jax_train/scale.py added a scale net. The metadata is checked against what
 //! this build expects before anything runs.
+//!
+//! A model is read from a folder, or from the copy of `models/` compiled
+//! into the binary ([`ModelSource::Shipped`]), so that an installed `render`
+//! finds its model from any working folder.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
@@ -10,7 +15,7 @@ use serde::Deserialize;
 
 use super::mlp::{Activation, Dense};
 use super::native::Mlp;
-use super::onnx_weights::{read_graph, Tensor};
+use super::onnx_weights::{parse_onnx, Tensor};
 use crate::dataset::FEATURES;
 use crate::descriptor::Cubic;
 use crate::error::{Error, Result};
@@ -161,18 +166,79 @@ pub struct Metadata {
     pub scale: Option<Scale>,
 }
 
-/// A model directory: its metadata, validated.
+/// Where a model's files are read from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ModelSource {
+    /// A folder holding model.json and the graphs it names.
+    Dir(PathBuf),
+    /// The model that was in `models/` when this binary was built.
+    Shipped,
+}
+
+/// The shipped model's files, compiled in (cargo rebuilds when they change).
+const SHIPPED: [(&str, &[u8]); 4] = [
+    ("model.json", include_bytes!("../../models/model.json")),
+    ("features.onnx", include_bytes!("../../models/features.onnx")),
+    ("decoder.onnx", include_bytes!("../../models/decoder.onnx")),
+    ("scale.onnx", include_bytes!("../../models/scale.onnx")),
+];
+
+impl ModelSource {
+    /// The path that names `file` in messages (and on disk, for a folder).
+    pub fn path(&self, file: &str) -> PathBuf {
+        match self {
+            ModelSource::Dir(dir) => dir.join(file),
+            ModelSource::Shipped => Path::new("<shipped model>").join(file),
+        }
+    }
+
+    /// The bytes of `file`.
+    pub fn read(&self, file: &str) -> Result<Cow<'static, [u8]>> {
+        let path = self.path(file);
+        match self {
+            ModelSource::Dir(_) => std::fs::read(&path).map(Cow::Owned).map_err(|e| Error::io(&path, e)),
+            ModelSource::Shipped => SHIPPED
+                .iter()
+                .find(|(name, _)| *name == file)
+                .map(|(_, bytes)| Cow::Borrowed(*bytes))
+                .ok_or_else(|| Error::file(&path, "not compiled into this binary")),
+        }
+    }
+}
+
+impl std::fmt::Display for ModelSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ModelSource::Dir(dir) => write!(f, "{}", dir.display()),
+            ModelSource::Shipped => f.write_str("the shipped model"),
+        }
+    }
+}
+
+/// One ONNX graph of a model: the path that names it and its bytes.
+pub struct GraphFile {
+    pub path: PathBuf,
+    pub bytes: Cow<'static, [u8]>,
+}
+
+/// A model: where it comes from and its metadata, validated.
 pub struct ModelFiles {
-    pub dir: PathBuf,
+    pub source: ModelSource,
     pub metadata: Metadata,
 }
 
 impl ModelFiles {
-    /// Reads `dir/model.json` and checks format, version, feature layout and sizes.
+    /// Reads the model in folder `dir` ([`ModelFiles::load`]).
     pub fn open(dir: &Path) -> Result<Self> {
-        let path = dir.join("model.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let metadata: Metadata = serde_json::from_str(&text).map_err(|e| Error::file(&path, e.to_string()))?;
+        ModelFiles::load(ModelSource::Dir(dir.to_path_buf()))
+    }
+
+    /// Reads `model.json` and checks format, version, feature layout and sizes.
+    pub fn load(source: ModelSource) -> Result<Self> {
+        let path = source.path("model.json");
+        let bytes = source.read("model.json")?;
+        let text = std::str::from_utf8(&bytes).map_err(|e| Error::file(&path, format!("not UTF-8: {e}")))?;
+        let metadata: Metadata = serde_json::from_str(text).map_err(|e| Error::file(&path, e.to_string()))?;
         let mismatch = |what: String| Err(Error::file(&path, what));
         if metadata.format != "learned-sss model" {
             return mismatch(format!("format '{}' is not a learned-sss model", metadata.format));
@@ -213,10 +279,7 @@ impl ModelFiles {
                 "surface steps {surface:?}: want at most {MAX_SURFACE_STEPS} steps, positive finite damping and max_step"
             ));
         }
-        Ok(ModelFiles {
-            dir: dir.to_path_buf(),
-            metadata,
-        })
+        Ok(ModelFiles { source, metadata })
     }
 
     /// Per raw feature, the interval mean +/- `sigmas` std of the training
@@ -232,27 +295,45 @@ impl ModelFiles {
             .collect()
     }
 
-    pub fn features_graph(&self) -> PathBuf {
-        self.dir.join(&self.metadata.graphs.features.file)
+    fn graph(&self, file: &str) -> Result<GraphFile> {
+        Ok(GraphFile {
+            path: self.source.path(file),
+            bytes: self.source.read(file)?,
+        })
     }
 
-    pub fn decoder_graph(&self) -> PathBuf {
-        self.dir.join(&self.metadata.graphs.decoder.file)
+    pub fn features_graph(&self) -> Result<GraphFile> {
+        self.graph(&self.metadata.graphs.features.file)
     }
 
-    pub fn scale_graph(&self) -> Option<PathBuf> {
-        self.metadata.graphs.scale.as_ref().map(|g| self.dir.join(&g.file))
+    pub fn decoder_graph(&self) -> Result<GraphFile> {
+        self.graph(&self.metadata.graphs.decoder.file)
+    }
+
+    pub fn scale_graph(&self) -> Result<Option<GraphFile>> {
+        self.metadata
+            .graphs
+            .scale
+            .as_ref()
+            .map(|g| self.graph(&g.file))
+            .transpose()
     }
 
     /// The networks with the standardisation folded in, weights read from
     /// the ONNX initializers.
     pub fn networks(&self) -> Result<Nets> {
-        let features_path = self.features_graph();
-        let decoder_path = self.decoder_graph();
-        let scale_path = self.scale_graph();
-        let features = read_graph(&features_path)?.tensors;
-        let decoder = read_graph(&decoder_path)?.tensors;
-        let scale = scale_path.as_deref().map(read_graph).transpose()?.unwrap_or_default();
+        let features_file = self.features_graph()?;
+        let decoder_file = self.decoder_graph()?;
+        let scale_file = self.scale_graph()?;
+        let features = parse_onnx(&features_file.path, &features_file.bytes)?.tensors;
+        let decoder = parse_onnx(&decoder_file.path, &decoder_file.bytes)?.tensors;
+        let scale = scale_file
+            .as_ref()
+            .map(|f| parse_onnx(&f.path, &f.bytes))
+            .transpose()?
+            .unwrap_or_default();
+        let (features_path, decoder_path) = (features_file.path, decoder_file.path);
+        let scale_path = scale_file.map(|f| f.path);
         if let (Some(path), Some(s)) = (&scale_path, self.metadata.scale) {
             // The graph clips for ONNX Runtime, model.json's bound for the native backend: one number.
             if scale.clips != [[-s.bound, s.bound]] {
@@ -316,7 +397,7 @@ impl ModelFiles {
                         "linear" => Activation::Identity,
                         other => {
                             return Err(Error::file(
-                                self.dir.join("model.json"),
+                                self.source.path("model.json"),
                                 format!("unknown activation '{other}'"),
                             ))
                         }
@@ -326,7 +407,7 @@ impl ModelFiles {
             }
             if width != outputs || layers.is_empty() {
                 return Err(Error::file(
-                    self.dir.join("model.json"),
+                    self.source.path("model.json"),
                     format!("a network ends at width {width}, expected {outputs}"),
                 ));
             }

@@ -9,6 +9,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
 use ort::value::TensorRef;
 
+use super::GraphFile;
 use crate::error::{Error, Result};
 
 /// Where libonnxruntime is: $ORT_DYLIB_PATH if set, else the onnxruntime wheel
@@ -80,9 +81,10 @@ fn ort_error(path: &Path, e: impl std::fmt::Display) -> Error {
 }
 
 impl OrtGraph {
-    /// Loads `path` with `threads` intra-op threads and full graph optimisation;
+    /// Loads `graph` with `threads` intra-op threads and full graph optimisation;
     /// spinning is off so idle ORT threads do not steal the renderer's cores.
-    pub fn load(path: &Path, threads: usize) -> Result<Self> {
+    pub fn load(graph: &GraphFile, threads: usize) -> Result<Self> {
+        let path = &graph.path;
         let env = environment()?;
         let session = Session::builder(env)
             .and_then(|b| {
@@ -91,7 +93,7 @@ impl OrtGraph {
             })
             .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
             .and_then(|b| b.with_intra_op_spinning(false).map_err(Into::into))
-            .and_then(|mut b| b.commit_from_file(path))
+            .and_then(|mut b| b.commit_from_memory(&graph.bytes))
             .map_err(|e| ort_error(path, e))?;
         Ok(OrtGraph {
             session,

@@ -32,7 +32,12 @@ pub struct OnnxGraph {
 
 pub fn read_graph(path: &Path) -> Result<OnnxGraph> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_model(&bytes).map_err(|message| Error::file(path, format!("not a readable ONNX model: {message}")))
+    parse_onnx(path, &bytes)
+}
+
+/// The graph in `bytes`, read from `path` (named in errors).
+pub fn parse_onnx(path: &Path, bytes: &[u8]) -> Result<OnnxGraph> {
+    parse_model(bytes).map_err(|message| Error::file(path, format!("not a readable ONNX model: {message}")))
 }
 
 /// Protobuf wire format reader over a byte slice.

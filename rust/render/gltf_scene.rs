@@ -29,9 +29,14 @@
 //! "strength": s}`, the map relative to the glTF file. KHR_lights_punctual
 //! lights shine along their node's -z; `range` is ignored (the renderer's
 //! lights fall off physically). The camera is the first perspective camera in
-//! the node hierarchy, its node's scale removed.
+//! the node hierarchy (or the one [`LoadOptions::camera`] picks), its node's
+//! scale removed.
+//!
+//! Viewer assets often carry neither camera nor light. A file without a
+//! perspective camera is framed from +z, as glTF viewers do; one where
+//! nothing emits is lit by a white environment; each with a warning.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::{Affine3A, Mat4, Vec3};
 use serde::Deserialize;
@@ -43,14 +48,36 @@ use crate::geometry::load::{default_scene, import_gltf, world_nodes, world_trian
 use crate::geometry::TriangleMesh;
 use crate::volpath::WalkMedium;
 
-/// What [`load`] tolerates.
-#[derive(Clone, Copy, Debug, Default)]
+/// What [`load`] tolerates and overrides.
+#[derive(Clone, Debug, Default)]
 pub struct LoadOptions {
     /// Keep SSS objects whose mesh is not closed, with a warning, instead of
     /// failing: for a quick look at a scene, not for a correct image (the walk
     /// can leave such a mesh through a hole).
     pub allow_open_sss: bool,
+    /// The perspective camera to render through, by its place in node order
+    /// (None: the first).
+    pub camera: Option<usize>,
+    /// Light the scene with this environment instead of the file's.
+    pub environment: Option<EnvironmentOverride>,
 }
+
+/// An environment given on the command line: a colour or a radiance map
+/// (.exr or .hdr, equirectangular), scaled by `strength`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvironmentOverride {
+    pub source: EnvironmentSource,
+    pub strength: f32,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum EnvironmentSource {
+    Color(Vec3),
+    Map(PathBuf),
+}
+
+/// Vertical field of view of the camera that frames a file without one.
+const FRAMING_YFOV: f32 = 0.7; // 40 degrees
 
 /// Albedo of the primitives that have no material.
 const DEFAULT_ALBEDO: f32 = 0.8;
@@ -103,19 +130,27 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
             objects.push(Object { name, mesh, material });
         }
     }
-    let camera = camera(path, &nodes)?;
+    let camera = camera(path, &nodes, &objects, options.camera)?;
     let punctual_lights = punctual_lights(path, &nodes)?;
-    let environment = environment(path, &document, &scene)?;
+    let mut environment = match &options.environment {
+        Some(o) => Some(override_environment(o)?),
+        None => environment(path, &document, &scene)?,
+    };
     let emits = objects
         .iter()
         .any(|o| materials[o.material].emission.max_element() > 0.0)
         || environment.as_ref().is_some_and(emits_light)
         || punctual_lights.iter().any(|&l| power(l).max_element() > 0.0);
     if !emits {
-        return Err(Error::file(
-            path,
-            "nothing emits light (no emissive material on any mesh, no environment, no punctual light)",
-        ));
+        if options.environment.is_some() {
+            return Err(Error::file(path, "nothing emits light, the given environment included"));
+        }
+        log::warn!(
+            "{}: nothing emits light (no emissive material, environment or punctual light); \
+             lit by a white environment of radiance 1 (--env sets another)",
+            path.display()
+        );
+        environment = Some(Environment::Constant(Vec3::ONE));
     }
     Ok(Scene {
         source: path.to_path_buf(),
@@ -358,22 +393,30 @@ fn closed_outward(path: &Path, mesh: TriangleMesh, material: &str, options: &Loa
     })
 }
 
-fn camera(path: &Path, nodes: &[(gltf::Node, Mat4)]) -> Result<Camera> {
-    let perspective = nodes
+fn camera(path: &Path, nodes: &[(gltf::Node, Mat4)], objects: &[Object], choice: Option<usize>) -> Result<Camera> {
+    let perspective: Vec<_> = nodes
         .iter()
-        .find_map(|(node, world)| match node.camera()?.projection() {
+        .filter_map(|(node, world)| match node.camera()?.projection() {
             gltf::camera::Projection::Perspective(p) => Some((node, world, p.yfov(), p.aspect_ratio())),
             gltf::camera::Projection::Orthographic(_) => None,
-        });
-    let Some((node, world_from_node, yfov, aspect_ratio)) = perspective else {
-        return Err(Error::file(
-            path,
-            if nodes.iter().any(|(n, _)| n.camera().is_some()) {
-                "only orthographic cameras, which are not supported: add a perspective camera"
-            } else {
-                "no camera: add a node with a perspective camera"
-            },
-        ));
+        })
+        .collect();
+    let Some(&(node, world_from_node, yfov, aspect_ratio)) = perspective.get(choice.unwrap_or(0)) else {
+        if let Some(n) = choice {
+            return Err(Error::file(
+                path,
+                format!("--camera {n}: the file has {} perspective cameras", perspective.len()),
+            ));
+        }
+        let why = if nodes.iter().any(|(n, _)| n.camera().is_some()) {
+            "only orthographic cameras, which are not supported"
+        } else {
+            "no camera"
+        };
+        let camera =
+            framing_camera(objects).ok_or_else(|| Error::file(path, format!("{why}, and no mesh to frame")))?;
+        log::warn!("{}: {why}; framing the scene's bounds from +z", path.display());
+        return Ok(camera);
     };
     let fail = |message: String| {
         let name = node
@@ -540,6 +583,48 @@ fn read_radiance_map(path: &Path) -> Result<(usize, usize, Vec<Vec3>)> {
         ));
     }
     Ok((width, height, texels))
+}
+
+/// A camera on +z looking down -z at the centre of the objects' bounds, far
+/// enough that their bounding sphere fills the height of a [`FRAMING_YFOV`]
+/// view. None without vertices.
+fn framing_camera(objects: &[Object]) -> Option<Camera> {
+    let points = objects.iter().flat_map(|o| o.mesh.positions.iter().copied());
+    let (lo, hi) = points.fold(None, |b: Option<(Vec3, Vec3)>, p| {
+        Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
+    })?;
+    let radius = (0.5 * (hi - lo).length()).max(1e-6);
+    let distance = radius / (0.5 * FRAMING_YFOV).sin();
+    Some(Camera {
+        world_from_camera: Affine3A::from_translation(0.5 * (lo + hi) + Vec3::Z * distance),
+        yfov: FRAMING_YFOV,
+        aspect_ratio: None,
+    })
+}
+
+/// The environment of [`LoadOptions::environment`].
+fn override_environment(o: &EnvironmentOverride) -> Result<Environment> {
+    let strength = o.strength;
+    if !(strength.is_finite() && strength >= 0.0) {
+        return Err(Error::Other(format!(
+            "environment strength {strength}: expected a finite value >= 0"
+        )));
+    }
+    match &o.source {
+        EnvironmentSource::Color(color) if !(color.is_finite() && color.min_element() >= 0.0) => Err(Error::Other(
+            format!("environment colour {color}: expected finite values >= 0"),
+        )),
+        EnvironmentSource::Color(color) => Ok(Environment::Constant(*color * strength)),
+        EnvironmentSource::Map(map) => {
+            let (width, height, texels) = read_radiance_map(map)?;
+            Ok(Environment::Map {
+                width,
+                height,
+                texels,
+                strength,
+            })
+        }
+    }
 }
 
 fn emits_light(environment: &Environment) -> bool {

@@ -9,16 +9,15 @@
 //! per RGB channel at its first subsurface interaction and picks one channel at
 //! random at later ones (section 4, "Rendering").
 //!
-//! Every path draws from its own random stream keyed by (seed, pixel, sample),
-//! and batches are formed in path order, so an image depends on the seed and
-//! the sample count only, never on the thread count.
+//! Every path draws its numbers from its own [`PixelSampler`], a function of
+//! (seed, pixel, sample) only, and batches are formed in path order, so an
+//! image depends on the seed, the sampler and the sample count, never on the
+//! thread count.
 
 use std::time::{Duration, Instant};
 
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use super::accel::SceneGeometry;
@@ -26,12 +25,12 @@ use super::bsdf::Lobe;
 use super::camera::RasterCamera;
 use super::film::Film;
 use super::light::Lights;
+use super::sampler::{PixelSampler, Sampler, SamplerKind};
 use super::sampling::power_heuristic;
 use super::scene::{Scene, Surface};
 use super::sss::{Exit, Method, Query, SssStats, Subsurface, TRAINING_SIGMAS};
 use crate::error::Result;
-use crate::inference::{self, BackendChoice, BssrdfModel, ModelFiles};
-use crate::random::stream;
+use crate::inference::{self, BackendChoice, BssrdfModel, ModelFiles, ModelSource};
 use crate::volpath::fresnel::{fresnel_dielectric, reflect, refract};
 
 /// Paths traced together: bounds the memory of a wavefront (about 200 bytes
@@ -52,9 +51,10 @@ pub struct RenderOptions {
     pub time_budget: Option<Duration>,
     pub max_depth: u32,
     pub seed: u64,
+    pub sampler: SamplerKind,
     pub method: Method,
-    /// Folder of the model (`learned` only).
-    pub model: std::path::PathBuf,
+    /// The model (`learned` and `auto` only).
+    pub model: ModelSource,
     pub backend: BackendChoice,
     /// Threads of the ONNX Runtime backend (rayon's pool is the caller's).
     pub threads: usize,
@@ -73,8 +73,9 @@ impl RenderOptions {
             time_budget: None,
             max_depth: 64,
             seed,
+            sampler: SamplerKind::default(),
             method,
-            model: model.to_path_buf(),
+            model: ModelSource::Dir(model.to_path_buf()),
             backend: BackendChoice::Native,
             threads: 1,
             progress: false,
@@ -137,7 +138,7 @@ struct Path {
     direction: Vec3,
     throughput: Vec3,
     radiance: Vec3,
-    rng: Pcg64Mcg,
+    sampler: PixelSampler,
     depth: u32,
     /// The RGB channel the path carries after a chromatic split (None: all).
     channel: Option<usize>,
@@ -172,7 +173,7 @@ struct Tracer<'a> {
     subsurface: Subsurface,
     camera: RasterCamera,
     max_depth: u32,
-    seed: u64,
+    sampler: Sampler,
 }
 
 /// A scene prepared for rendering with one method.
@@ -194,13 +195,19 @@ impl<'a> Renderer<'a> {
         let lights = Lights::new(scene, &geometry);
         let mut subsurface = Subsurface::new(scene, options.method, options.seed)?;
         let model = if subsurface.uses_model() {
-            let files = ModelFiles::open(&options.model)?;
+            let files = ModelFiles::load(options.model.clone())?;
             subsurface.set_training_range(files.training_range(TRAINING_SIGMAS));
             Some(inference::load(&files, options.backend, options.threads)?)
         } else {
             None
         };
         let camera = RasterCamera::new(scene.camera, options.width, options.height);
+        let sampler = Sampler::new(
+            options.sampler,
+            options.seed,
+            [options.width, options.height],
+            options.spp,
+        );
         Ok(Renderer {
             tracer: Tracer {
                 scene,
@@ -209,7 +216,7 @@ impl<'a> Renderer<'a> {
                 subsurface,
                 camera,
                 max_depth: options.max_depth,
-                seed: options.seed,
+                sampler,
             },
             model,
             options,
@@ -289,12 +296,9 @@ impl<'a> Renderer<'a> {
                         .resolve(&mut queries, self.model.as_deref_mut(), stats)?;
                     let alive: Vec<bool> = entering
                         .par_iter_mut()
-                        .zip(queries.par_iter_mut())
+                        .zip(queries.par_iter())
                         .zip(exits.par_iter())
-                        .map(|((path, query), exit)| {
-                            std::mem::swap(&mut path.rng, &mut query.rng);
-                            tracer.exit_step(path, query.object, exit)
-                        })
+                        .map(|((path, query), exit)| tracer.exit_step(path, query.object, exit))
                         .collect();
                     for (path, alive) in entering.into_iter().zip(alive) {
                         if alive {
@@ -311,22 +315,19 @@ impl<'a> Renderer<'a> {
     }
 }
 
-fn uniform2(rng: &mut Pcg64Mcg) -> Vec2 {
-    Vec2::new(rng.random(), rng.random())
-}
-
 impl Tracer<'_> {
     fn camera_path(&self, pixel: u32, sample: u32) -> Path {
-        let mut rng = stream(self.seed, u64::from(pixel), u64::from(sample));
         let width = self.camera.width();
-        let (origin, direction) = self.camera.ray([pixel % width, pixel / width], uniform2(&mut rng));
+        let raster = [pixel % width, pixel / width];
+        let mut sampler = self.sampler.start(raster, sample);
+        let (origin, direction) = self.camera.ray(raster, sampler.get2d());
         Path {
             pixel,
             origin,
             direction,
             throughput: Vec3::ONE,
             radiance: Vec3::ZERO,
-            rng,
+            sampler,
             depth: 0,
             channel: None,
             met_subsurface: false,
@@ -362,7 +363,7 @@ impl Tracer<'_> {
         p.depth += 1;
         if p.depth > ROULETTE_DEPTH {
             let survive = p.throughput.max_element().min(0.95);
-            if survive.is_nan() || survive <= 0.0 || p.rng.random::<f32>() >= survive {
+            if survive.is_nan() || survive <= 0.0 || p.sampler.get1d() >= survive {
                 return Step::Done;
             }
             p.throughput /= survive;
@@ -386,7 +387,7 @@ impl Tracer<'_> {
                 let (d, n) = (p.direction.as_dvec3(), geometric.as_dvec3());
                 let reflectance = fresnel_dielectric(-d.dot(n), eta);
                 let out = match refract(d, n, eta) {
-                    Some(t) if p.rng.random::<f64>() >= reflectance => t,
+                    Some(t) if f64::from(p.sampler.get1d()) >= reflectance => t,
                     _ => reflect(d, n),
                 };
                 self.continue_specular(p, hit.point, hit.normal, out.as_vec3());
@@ -400,7 +401,7 @@ impl Tracer<'_> {
                 }
                 let (d, n) = (p.direction.as_dvec3(), hit.normal.as_dvec3());
                 let eta = 1.0 / medium.eta;
-                let reflected = p.rng.random::<f64>() < fresnel_dielectric(-d.dot(n), eta);
+                let reflected = f64::from(p.sampler.get1d()) < fresnel_dielectric(-d.dot(n), eta);
                 match refract(d, n, eta) {
                     Some(t) if !reflected => Step::Subsurface(Entry {
                         object: hit.object,
@@ -429,8 +430,8 @@ impl Tracer<'_> {
     /// `shading` (on the side of `geometric`), then samples the lobe for the
     /// next direction. False when the path ends.
     fn scatter(&self, p: &mut Path, point: Vec3, geometric: Vec3, shading: Vec3, lobe: Lobe) -> bool {
-        let u_select = p.rng.random::<f32>();
-        let u_light = uniform2(&mut p.rng);
+        let u_select = p.sampler.get1d();
+        let u_light = p.sampler.get2d();
         let origin = point + geometric * self.geometry.epsilon;
         if let Some(light) = self.lights.sample(point, u_select, u_light) {
             let f = lobe.eval_cos(shading, light.wi);
@@ -449,7 +450,7 @@ impl Tracer<'_> {
                 }
             }
         }
-        let Some(s) = lobe.sample(shading, uniform2(&mut p.rng)) else {
+        let Some(s) = lobe.sample(shading, p.sampler.get2d()) else {
             return false;
         };
         if s.wi.dot(geometric) <= 0.0 {
@@ -469,7 +470,7 @@ impl Tracer<'_> {
             .subsurface
             .object(entry.object)
             .expect("SSS entries are SSS objects");
-        let query = |rng: Pcg64Mcg, channel: usize| Query {
+        let query = |sampler: &mut PixelSampler, channel: usize| Query {
             object: entry.object,
             face: entry.face,
             barycentric: entry.barycentric,
@@ -477,13 +478,12 @@ impl Tracer<'_> {
             normal: entry.normal,
             direction: entry.direction,
             channel,
-            rng,
+            rng: sampler.stream(),
         };
         let first = !path.met_subsurface;
         path.met_subsurface = true;
         let mut push = |mut path: Path, channel: usize| {
-            let rng = Pcg64Mcg::seed_from_u64(path.rng.random());
-            queries.push(query(rng, channel));
+            queries.push(query(&mut path.sampler, channel));
             entering.push(path);
         };
         if object.channels() == 1 {
@@ -494,7 +494,7 @@ impl Tracer<'_> {
             None if first => {
                 for c in 0..3 {
                     let mut child = path.clone();
-                    child.rng = Pcg64Mcg::seed_from_u64(path.rng.random());
+                    child.sampler = path.sampler.branch(c as u32);
                     child.channel = Some(c);
                     child.throughput = path.throughput * Vec3::AXES[c];
                     if c > 0 {
@@ -505,7 +505,7 @@ impl Tracer<'_> {
                 }
             }
             None => {
-                let c = path.rng.random_range(0..3);
+                let c = ((path.sampler.get1d() * 3.0) as usize).min(2);
                 path.channel = Some(c);
                 path.throughput *= 3.0 * Vec3::AXES[c];
                 push(path, c);

@@ -162,7 +162,7 @@ impl SssObject {
 }
 
 /// Resolves the queries at `indices` as one batch by `resolve`, writing their
-/// exits into `exits` and their advanced random streams back into `queries`.
+/// exits into `exits`.
 fn resolve_subset(
     queries: &mut [Query],
     indices: &[usize],
@@ -174,8 +174,7 @@ fn resolve_subset(
     }
     let mut batch: Vec<Query> = indices.iter().map(|&i| queries[i].clone()).collect();
     let answers = resolve(&mut batch)?;
-    for ((&i, q), exit) in indices.iter().zip(batch).zip(answers) {
-        queries[i].rng = q.rng;
+    for (&i, exit) in indices.iter().zip(answers) {
         exits[i] = exit;
     }
     Ok(())
@@ -266,6 +265,7 @@ pub struct Query {
     pub direction: Vec3,
     /// Index into the object's channels.
     pub channel: usize,
+    /// The query's own random stream.
     pub rng: Pcg64Mcg,
 }
 
