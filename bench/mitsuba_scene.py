@@ -13,7 +13,8 @@ when it has KHR_materials_volume_scatter or SSS keys in its extras (sigma_t
 from KHR_materials_volume, the single-scattering albedo from
 multiscatterColor by the Kulla-Conty inversion, g = scatterAnisotropy, eta =
 KHR_materials_ior; extras override), else a smooth dielectric when
-KHR_materials_transmission has a factor > 0, else diffuse with
+KHR_materials_transmission has a factor > 0 (absorbing inside where
+KHR_materials_volume gives an attenuation), else diffuse with
 baseColorFactor; emission = emissiveFactor x emissive strength.
 `write_gltf` writes a `Scene` for `render`, so that a bench describes a scene
 once, writes it as glTF, and hands both renderers what `read_gltf` makes of
@@ -24,7 +25,7 @@ In Mitsuba terms (`mitsuba_dict`):
 | project | Mitsuba 3 |
 |---|---|
 | subsurface (sigma_t, albedo, g, eta) | `dielectric` (int_ior eta, ext_ior 1) with an `interior` `homogeneous` medium (sigma_t, albedo, `hg` phase g); face normals (the project refracts at the geometric normal) |
-| dielectric (eta) | `dielectric`, face normals |
+| dielectric (eta, absorption) | `dielectric`, face normals; where it absorbs, an `interior` `homogeneous` medium of albedo 0 |
 | diffuse (albedo) | `diffuse` reflectance; the file's vertex normals where it has them (where they bend far from the facets, as on an 8-vertex box, the two renderers shade differently) |
 | emission | an `area` emitter (one-sided, like the project's) on the shape, face normals |
 | environment colour | `constant` emitter |
@@ -68,6 +69,7 @@ class Material:
     kind: str  # "diffuse", "dielectric" or "subsurface"
     albedo: tuple[float, float, float] = (0.8, 0.8, 0.8)  # diffuse
     eta: float = DEFAULT_IOR  # dielectric
+    absorption: tuple[float, float, float] = (0.0, 0.0, 0.0)  # dielectric, per unit length
     medium: Medium | None = None  # subsurface
     emission: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -205,7 +207,12 @@ def _material(m: dict, index: int) -> Material:
         )
         return Material(name, "subsurface", medium=medium, emission=emission)
     if ext.get("KHR_materials_transmission", {}).get("transmissionFactor", 0.0) > 0.0:
-        return Material(name, "dielectric", eta=float(ior), emission=emission)
+        volume = ext.get("KHR_materials_volume", {})
+        absorption = (0.0, 0.0, 0.0)
+        if "attenuationDistance" in volume:
+            colour = volume.get("attenuationColor", [1, 1, 1])
+            absorption = tuple(-math.log(c) / volume["attenuationDistance"] for c in colour)
+        return Material(name, "dielectric", eta=float(ior), absorption=absorption, emission=emission)
     base = m.get("pbrMetallicRoughness", {}).get("baseColorFactor", [1, 1, 1, 1])
     return Material(name, "diffuse", albedo=_rgb(base), emission=emission)
 
@@ -317,6 +324,12 @@ def _material_json(m: Material) -> dict:
             "KHR_materials_transmission": {"transmissionFactor": 1.0},
             "KHR_materials_ior": {"ior": float(m.eta)},
         }
+        if max(m.absorption) > 0.0:
+            out["extensions"]["KHR_materials_volume"] = {
+                "thicknessFactor": 1.0,
+                "attenuationDistance": 1.0,
+                "attenuationColor": [math.exp(-c) for c in m.absorption],
+            }
     elif m.kind == "subsurface":
         md = m.medium
         # The loader's exact form: extras override the glTF extensions.
@@ -558,6 +571,14 @@ def mitsuba_dict(
                 shape["bsdf"] = {"type": "diffuse", "reflectance": _rgb_dict(m.albedo)}
             elif m.kind == "dielectric":
                 shape["bsdf"] = {"type": "dielectric", "int_ior": float(m.eta), "ext_ior": 1.0}
+                if max(m.absorption) > 0.0:
+                    largest = float(max(m.absorption))
+                    shape["interior"] = {
+                        "type": "homogeneous",
+                        "sigma_t": _rgb_dict([c / largest for c in m.absorption]),
+                        "scale": largest / scale,
+                        "albedo": _rgb_dict((0.0, 0.0, 0.0)),
+                    }
             else:
                 md = m.medium
                 shape["bsdf"] = {"type": "dielectric", "int_ior": float(md.eta), "ext_ior": 1.0}

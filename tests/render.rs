@@ -167,6 +167,28 @@ fn deterministic_across_thread_counts() {
     }
 }
 
+/// Glass of eta 1 that absorbs (Beer-Lambert) in a white environment: the
+/// ray through the centre crosses the unit sphere along a chord of 2, so the
+/// centre pixel is exp(-2 sigma_a) per channel, to 0.2% (the pixel's rays
+/// cross chords at least 1.9988 long).
+#[test]
+fn absorbing_glass_follows_beer_lambert() {
+    let mut scene = sphere_scene(PLAIN_MEDIUM, 1.0);
+    let sigma_a = Vec3::new(0.5, 1.0, 2.0);
+    scene.materials[0].surface = Surface::Dielectric {
+        eta: 1.0,
+        absorption: sigma_a,
+    };
+    let size = 33;
+    let (pixels, _) = render(&scene, options(Method::Volpath, 4, size));
+    let centre = pixels[(size * size / 2) as usize];
+    let expected = (-2.0 * sigma_a).exp();
+    assert!(
+        ((centre - expected) / expected).abs().max_element() < 2e-3,
+        "{centre} vs {expected}"
+    );
+}
+
 /// A medium for tests that need some SSS material on the sphere.
 const PLAIN_MEDIUM: SubsurfaceMedium = SubsurfaceMedium {
     sigma_t: [10.0; 3],

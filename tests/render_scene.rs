@@ -108,10 +108,11 @@ fn committed_scenes_load() {
 
     let no_sss = load_committed("no-sss");
     assert!(media(&no_sss).is_empty());
-    assert!(no_sss
-        .materials
-        .iter()
-        .any(|m| m.surface == Surface::Dielectric { eta: 1.5 }));
+    assert!(no_sss.materials.iter().any(|m| m.surface
+        == Surface::Dielectric {
+            eta: 1.5,
+            absorption: Vec3::ZERO
+        }));
 
     let tiny = load_committed("tiny");
     assert_eq!(media(&tiny).len(), 1);
@@ -317,7 +318,13 @@ fn written_scenes_load_back() {
     assert!(close(jelly.g, 0.2) && close(jelly.eta, 1.4));
     assert_eq!(loaded.materials[1].surface, Surface::Subsurface(EXACT));
     assert_eq!(loaded.materials[2].emission, Vec3::splat(5.0));
-    assert_eq!(loaded.materials[3].surface, Surface::Dielectric { eta: 1.7 });
+    assert_eq!(
+        loaded.materials[3].surface,
+        Surface::Dielectric {
+            eta: 1.7,
+            absorption: Vec3::ZERO
+        }
+    );
     assert_eq!(
         loaded.materials[4].surface,
         Surface::Diffuse {
@@ -670,7 +677,8 @@ fn out_of_range_media_are_refused() {
         |j| j["materials"][2]["pbrMetallicRoughness"]["baseColorFactor"] = json!([1.5, 0.0, 0.0, 1.0]),
         &["'light'", "baseColorFactor"],
     );
-    // The volume alone (no scatter extension) is clear glass, not a medium.
+    // The volume alone (no scatter extension) is absorbing glass, not a
+    // medium: -ln(attenuationColor) / attenuationDistance per unit length.
     let glass = edited("glass", |j| {
         let mut extensions = volume(j);
         extensions
@@ -680,8 +688,28 @@ fn out_of_range_media_are_refused() {
         j["materials"][0]["extensions"] = extensions;
     });
     let scene = load(&glass, &LoadOptions::default()).unwrap();
-    assert_eq!(scene.materials[0].surface, Surface::Dielectric { eta: 1.4 });
+    let Surface::Dielectric { eta, absorption } = scene.materials[0].surface else {
+        panic!("{:?}", scene.materials[0].surface)
+    };
+    let expected = -Vec3::new(0.5, 0.4, 0.3).map(f32::ln) / 0.1;
+    assert!(
+        eta == 1.4 && (absorption - expected).abs().max_element() < 1e-4,
+        "{absorption}"
+    );
     std::fs::remove_dir_all(glass.parent().unwrap()).unwrap();
+    refuses(
+        "glass-colour",
+        |j| {
+            let mut extensions = volume(j);
+            extensions
+                .as_object_mut()
+                .unwrap()
+                .remove("KHR_materials_volume_scatter");
+            extensions["KHR_materials_volume"]["attenuationColor"] = json!([0.0, 0.5, 0.5]);
+            j["materials"][0]["extensions"] = extensions;
+        },
+        &["'jelly'", "attenuationColor"],
+    );
 }
 
 /// A file where nothing emits is lit by a white environment; an environment

@@ -18,7 +18,9 @@
 //!   `{"sigma_t": [r, g, b] or x, "albedo": [r, g, b] or x, "g": x, "eta": x}`
 //!   override any of these. The ranges are those of [`WalkMedium::new`].
 //! * else **Dielectric** when `KHR_materials_transmission` has a factor > 0
-//!   (eta = ior, default 1.5; absorption in a volume is not modelled).
+//!   (eta = ior, default 1.5), absorbing inside by Beer-Lambert where
+//!   `KHR_materials_volume` gives an attenuation: -ln(attenuationColor) /
+//!   attenuationDistance per unit length.
 //! * else **Diffuse** with albedo `baseColorFactor` (rgb).
 //!
 //! An SSS object must be a closed mesh (the walk needs an inside), unless
@@ -249,14 +251,10 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
         if !(ior.is_finite() && ior > 0.0) {
             return Err(fail(format!("ior = {ior}: expected a finite value > 0")));
         }
-        if m.volume().is_some_and(|v| v.attenuation_distance().is_finite()) {
-            log::warn!(
-                "{}: material '{name}': volume absorption without KHR_materials_volume_scatter \
-                 is ignored (clear glass)",
-                path.display()
-            );
+        Surface::Dielectric {
+            eta: ior,
+            absorption: absorption(m, &fail)?,
         }
-        Surface::Dielectric { eta: ior }
     } else {
         let albedo = Vec3::from_slice(&pbr.base_color_factor()[..3]);
         if !(albedo.is_finite() && albedo.min_element() >= 0.0 && albedo.max_element() <= 1.0) {
@@ -339,6 +337,22 @@ fn sigma_t_from_volume(m: &gltf::Material, fail: &dyn Fn(String) -> Error) -> Re
         )));
     }
     Ok(color.map(|c| -f64::from(c).ln() / f64::from(distance)))
+}
+
+/// The Beer-Lambert coefficient of a transmissive material's volume (zero
+/// without a volume or with an infinite attenuationDistance, glTF's default).
+fn absorption(m: &gltf::Material, fail: &dyn Fn(String) -> Error) -> Result<Vec3> {
+    let Some(volume) = m.volume().filter(|v| v.attenuation_distance().is_finite()) else {
+        return Ok(Vec3::ZERO);
+    };
+    let distance = volume.attenuation_distance();
+    let color = Vec3::from(volume.attenuation_color());
+    if !(distance > 0.0 && color.min_element() > 0.0 && color.max_element() <= 1.0) {
+        return Err(fail(format!(
+            "KHR_materials_volume: attenuationColor {color} in (0, 1] and attenuationDistance {distance} > 0 expected"
+        )));
+    }
+    Ok(-color.map(f32::ln) / distance)
 }
 
 /// Single-scattering albedo from the multiple-scattering colour (Kulla and

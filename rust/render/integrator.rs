@@ -382,7 +382,11 @@ impl Tracer<'_> {
                     Step::Done
                 }
             }
-            Surface::Dielectric { eta } => {
+            Surface::Dielectric { eta, absorption } => {
+                if !front {
+                    // The segment just traced ran inside: Beer-Lambert.
+                    p.throughput *= (-*absorption * hit.t).exp();
+                }
                 let eta = f64::from(if front { 1.0 / eta } else { *eta });
                 let (d, n) = (p.direction.as_dvec3(), geometric.as_dvec3());
                 let reflectance = fresnel_dielectric(-d.dot(n), eta);

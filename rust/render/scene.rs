@@ -54,9 +54,11 @@ pub struct Material {
 pub enum Surface {
     /// Lambertian reflection with this albedo (glTF baseColorFactor).
     Diffuse { albedo: Vec3 },
-    /// A smooth dielectric interface of relative index `eta` with no medium
-    /// inside (glass): KHR_materials_transmission without a volume.
-    Dielectric { eta: f32 },
+    /// A smooth dielectric interface of relative index `eta` (glass):
+    /// KHR_materials_transmission. Inside, light is absorbed but not
+    /// scattered, `absorption` per unit length and channel (Beer-Lambert;
+    /// from KHR_materials_volume, zero without one).
+    Dielectric { eta: f32, absorption: Vec3 },
     /// A homogeneous scattering medium bounded by a smooth dielectric interface
     /// (KHR_materials_volume + KHR_materials_volume_scatter, or `extras`).
     Subsurface(SubsurfaceMedium),

@@ -80,3 +80,17 @@ def test_ply_holds_the_mesh(tmp_path):
     faces = np.frombuffer(body[12 * len(positions) :], dtype=[("n", "u1"), ("i", "<u4", 3)])
     assert (faces["n"] == 3).all()
     np.testing.assert_array_equal(faces["i"], indices)
+
+
+def test_absorbing_glass_reads_back_and_becomes_an_interior_medium(tmp_path):
+    positions, indices = icosphere(2)
+    scene = object_scene(positions, indices, ms.Medium((100.0,) * 3, (0.9,) * 3, 0.0, 1.33), (1.0, 1.0, 1.0))
+    glass = ms.Material("glass", "dielectric", eta=1.5, absorption=(0.5, 1.0, 2.0))
+    scene.meshes[0].material = glass
+    path = tmp_path / "glass.gltf"
+    ms.write_gltf(scene, path)
+    back = ms.read_gltf(path).meshes[0].material
+    assert back.kind == "dielectric" and back.eta == 1.5
+    np.testing.assert_allclose(back.absorption, glass.absorption, rtol=1e-6)
+    clear = ms.Material("clear", "dielectric", eta=1.5)
+    assert clear.absorption == (0.0, 0.0, 0.0)
