@@ -899,3 +899,56 @@ fn environment_maps() {
     assert!(message.contains("maps.gltf") && message.contains("color"), "{message}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 37's viewer asset: no camera, no light, and an SSS material with a
+/// public sample's parameters (transmission 1; attenuation (0.368, 0.486,
+/// 0.396) over 0.0169 with a thickness texture; multiscatter (0.168, 0.527,
+/// 0.591); ior 1.38; roughness 0.53; an occlusion texture). `render` draws
+/// it with a warning for each thing it leaves out, and a finite image.
+#[test]
+fn a_viewer_asset_renders_with_warnings() {
+    let path = edited("viewer-asset", |j| {
+        j.as_object_mut().unwrap().remove("cameras");
+        for node in j["nodes"].as_array_mut().unwrap() {
+            node.as_object_mut().unwrap().remove("camera");
+        }
+        j["materials"][2].as_object_mut().unwrap().retain(|k, _| k == "name");
+        j["images"] = json!([{ "uri": "ao.png" }]);
+        j["textures"] = json!([{ "source": 0 }]);
+        let m = &mut j["materials"][0];
+        m["occlusionTexture"] = json!({ "index": 0 });
+        m["pbrMetallicRoughness"]["roughnessFactor"] = json!(0.53);
+        m["extensions"] = json!({
+            "KHR_materials_transmission": { "transmissionFactor": 1.0 },
+            "KHR_materials_ior": { "ior": 1.38 },
+            "KHR_materials_volume": {
+                "thicknessFactor": 1.0,
+                "thicknessTexture": { "index": 0 },
+                "attenuationDistance": 0.0169,
+                "attenuationColor": [0.368, 0.486, 0.396]
+            },
+            "KHR_materials_volume_scatter": { "multiscatterColor": [0.168, 0.527, 0.591] }
+        });
+    });
+    let image = path.with_file_name("image");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_render"))
+        .arg(&path)
+        .args(["--spp", "2", "--res", "32", "24", "--out"])
+        .arg(&image)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    for needle in [
+        "no camera",
+        "nothing emits light",
+        "occlusionTexture",
+        "KHR_materials_volume.thicknessTexture",
+        "roughnessFactor 0.53",
+    ] {
+        assert!(stderr.contains(needle), "no warning with '{needle}' in: {stderr}");
+    }
+    let (_, _, pixels) = sss::render::film::read_exr(&image.with_extension("exr")).unwrap();
+    assert!(pixels.iter().all(|p| p.is_finite()) && pixels.iter().any(|p| p.max_element() > 0.0));
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}

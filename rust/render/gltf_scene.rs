@@ -2,7 +2,8 @@
 //! hierarchy in world space, one [`Object`] per triangle primitive instance.
 //!
 //! Materials, one per glTF material (primitives without one get a grey diffuse
-//! of albedo 0.8); textures are ignored with a warning:
+//! of albedo 0.8); textures, the metallic-roughness BRDF and rough boundaries
+//! are left out, each with a warning that names what:
 //!
 //! * emission = `emissiveFactor` x `KHR_materials_emissive_strength` (default 1).
 //! * **Subsurface** when the material has `KHR_materials_volume_scatter` (read
@@ -229,15 +230,12 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
         .map_or_else(|| format!("material{}", m.index().unwrap_or(0)), str::to_owned);
     let fail = |message: String| Error::file(path, format!("material '{name}': {message}"));
     let pbr = m.pbr_metallic_roughness();
-    if pbr.base_color_texture().is_some()
-        || pbr.metallic_roughness_texture().is_some()
-        || m.normal_texture().is_some()
-        || m.occlusion_texture().is_some()
-        || m.emissive_texture().is_some()
-    {
+    let textures = ignored_textures(m);
+    if !textures.is_empty() {
         log::warn!(
-            "{}: material '{name}': textures are ignored (factors only)",
-            path.display()
+            "{}: material '{name}': textures are ignored (factors only): {}",
+            path.display(),
+            textures.join(", ")
         );
     }
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
@@ -262,11 +260,63 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
         }
         Surface::Diffuse { albedo }
     };
+    let roughness = pbr.roughness_factor();
+    let metallic = pbr.metallic_factor();
+    match surface {
+        Surface::Diffuse { .. } if metallic > 0.0 || roughness < 1.0 => log::warn!(
+            "{}: material '{name}': metallicFactor {metallic} and roughnessFactor {roughness} are \
+             not modelled: a Lambertian of baseColorFactor",
+            path.display()
+        ),
+        Surface::Subsurface(_) | Surface::Dielectric { .. } if roughness > 0.0 => log::warn!(
+            "{}: material '{name}': roughnessFactor {roughness} is not modelled: a smooth boundary",
+            path.display()
+        ),
+        _ => {}
+    }
     Ok(Material {
         name,
         emission,
         surface,
     })
+}
+
+/// The textures a material names, none of which the renderer reads: the core
+/// ones, those of the extensions the gltf crate parses, and every
+/// `...Texture` property of the others, as "extension.property".
+fn ignored_textures(m: &gltf::Material) -> Vec<String> {
+    let pbr = m.pbr_metallic_roughness();
+    let core = [
+        ("baseColorTexture", pbr.base_color_texture().is_some()),
+        ("metallicRoughnessTexture", pbr.metallic_roughness_texture().is_some()),
+        ("normalTexture", m.normal_texture().is_some()),
+        ("occlusionTexture", m.occlusion_texture().is_some()),
+        ("emissiveTexture", m.emissive_texture().is_some()),
+        (
+            "KHR_materials_transmission.transmissionTexture",
+            m.transmission().and_then(|t| t.transmission_texture()).is_some(),
+        ),
+        (
+            "KHR_materials_volume.thicknessTexture",
+            m.volume().and_then(|v| v.thickness_texture()).is_some(),
+        ),
+    ];
+    let mut names: Vec<String> = core
+        .iter()
+        .filter(|(_, used)| *used)
+        .map(|(n, _)| n.to_string())
+        .collect();
+    for (extension, value) in m.extensions().into_iter().flatten() {
+        if let Value::Object(properties) = value {
+            names.extend(
+                properties
+                    .keys()
+                    .filter(|k| k.ends_with("Texture"))
+                    .map(|k| format!("{extension}.{k}")),
+            );
+        }
+    }
+    names
 }
 
 /// The medium, when the material asks for one (see the module doc), validated
