@@ -380,9 +380,10 @@ fn out_of_range_descriptors_are_clamped() {
 #[test]
 fn render_cli_refuses_bad_input() {
     let missing = std::env::temp_dir().join(format!("sss-render-cli-{}/none.gltf", std::process::id()));
-    let cases: [(&[&str], &str); 7] = [
+    let cases: [(&[&str], &str); 8] = [
         (&["--env", "1,x,2"], "--env 1,x,2"),
-        (&["--env", "1,1,1", "--env-strength", "nan"], "--env-strength NaN"),
+        (&["--env", "1,1,1", "--env-strength", "nan"], "strength NaN"),
+        (&["--env", "1,-1,1"], "colour [1, -1, 1]"),
         (&["--spp", "0"], "--spp"),
         (&["--res", "0"], "--res 0"),
         (&["--time-budget", "nan"], "--time-budget NaN"),

@@ -230,7 +230,7 @@ def plot(results: list[dict], path: Path) -> None:
 
 
 def key(run: dict) -> tuple[str, str, str]:
-    return run["method"], run["backend"], run.get("sampler", "independent")
+    return run["method"], run["backend"], run["sampler"]
 
 
 def label(method: str, backend: str, sampler: str) -> str:
@@ -289,12 +289,14 @@ def tables(results: list[dict]) -> str:
         # The target: volpath's error at the largest budget, with independent
         # numbers where that sampler ran, so that the samplers race to one error.
         base = "independent" if "independent" in samplers else samplers[0]
+        # The race: the first sampler against the other one, whichever order they came in.
+        first, other = samplers[0], next((s for s in samplers if s != samplers[0]), samplers[0])
         volpath = rows_of[("volpath", "native", base)]
         target = min(r["rel_mse_corrected"] for r in volpath)
         t_volpath = time_to_error(volpath, target)
         out.append(f"\nTime to reach volpath's error at its largest budget with the {base} sampler ({target:.2e}):\n")
         out.append("| method | " + " | ".join(f"{s} time s | {s} speed-up vs volpath" for s in samplers)
-                   + (f" | {samplers[0]} vs {base} |" if len(samplers) > 1 else " |"))
+                   + (f" | {first} vs {other} |" if len(samplers) > 1 else " |"))
         out.append("|---|" + "---|---|" * len(samplers) + ("---|" if len(samplers) > 1 else ""))
         for method, backend in METHODS:
             reached = {s: reach(rows_of[(method, backend, s)], target)
@@ -308,10 +310,10 @@ def tables(results: list[dict]) -> str:
                 cells.append(f"{le}{t:.2f} | {ge}{t_volpath / t:.1f}x" if t is not None else "not reached | -")
             ratio = ""
             if len(samplers) > 1:
-                (t0, b0), (t1, b1) = reached.get(samplers[0], (None, False)), reached.get(base, (None, False))
-                if t0 is not None and t1 is None and not b0 and (method, backend, base) in rows_of:
+                (t0, b0), (t1, b1) = reached.get(first, (None, False)), reached.get(other, (None, False))
+                if t0 is not None and t1 is None and not b0 and (method, backend, other) in rows_of:
                     # The other never got there: it would take longer than its whole ladder.
-                    top = max(r["seconds"] for r in rows_of[(method, backend, base)])
+                    top = max(r["seconds"] for r in rows_of[(method, backend, other)])
                     ratio = f" | > {top / t0:.2f}x sooner"
                 elif t0 is None or t1 is None or (b0 and b1):
                     ratio = " | -"

@@ -97,25 +97,21 @@ fn main() -> ExitCode {
     }
 }
 
-/// `--env SPEC`: three comma-separated numbers are a colour, anything else a file.
+/// `--env SPEC`: a file when one exists by that name, else three
+/// comma-separated numbers are a colour (the loader checks the values).
 fn environment(spec: &str, strength: f32) -> Result<EnvironmentOverride> {
-    let source = if spec.contains(',') {
+    let source = if spec.contains(',') && !Path::new(spec).exists() {
         let values: Vec<f32> = spec
             .split(',')
             .map(|v| v.trim().parse::<f32>())
             .collect::<std::result::Result<_, _>>()
             .ok()
-            .filter(|v: &Vec<f32>| v.len() == 3 && v.iter().all(|x| x.is_finite() && *x >= 0.0))
-            .ok_or_else(|| Error::Other(format!("--env {spec}: expected a file or R,G,B of three numbers >= 0")))?;
+            .filter(|v: &Vec<f32>| v.len() == 3)
+            .ok_or_else(|| Error::Other(format!("--env {spec}: expected a file or R,G,B")))?;
         EnvironmentSource::Color(glam::Vec3::from_slice(&values))
     } else {
         EnvironmentSource::Map(PathBuf::from(spec))
     };
-    if !(strength.is_finite() && strength >= 0.0) {
-        return Err(Error::Other(format!(
-            "--env-strength {strength}: expected a finite value >= 0"
-        )));
-    }
     Ok(EnvironmentOverride { source, strength })
 }
 

@@ -206,15 +206,6 @@ impl ModelSource {
     }
 }
 
-impl std::fmt::Display for ModelSource {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ModelSource::Dir(dir) => write!(f, "{}", dir.display()),
-            ModelSource::Shipped => f.write_str("the shipped model"),
-        }
-    }
-}
-
 /// One ONNX graph of a model: the path that names it and its bytes.
 pub struct GraphFile {
     pub path: PathBuf,

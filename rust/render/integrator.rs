@@ -147,6 +147,10 @@ struct Path {
     /// The previous vertex and the solid-angle density the current direction
     /// was sampled with, for MIS at emitters; None after a delta scattering.
     previous: Option<(Vec3, f32)>,
+    /// Absorption coefficient of the glass the path is travelling in (zero
+    /// outside): set when it refracts in through a front face, cleared when it
+    /// refracts out, applied to every segment in between.
+    inside: Vec3,
 }
 
 /// An entry into a subsurface object, before the channel is chosen.
@@ -332,13 +336,21 @@ impl Tracer<'_> {
             channel: None,
             met_subsurface: false,
             previous: None,
+            inside: Vec3::ZERO,
         }
     }
 
     /// Intersects the path's ray, adds what it sees of the emitters, and
     /// scatters it at the surface it hits (or hands it to the subsurface stage).
     fn surface_step(&self, p: &mut Path) -> Step {
-        let Some(hit) = self.geometry.intersect(p.origin, p.direction, f32::INFINITY) else {
+        let hit = self.geometry.intersect(p.origin, p.direction, f32::INFINITY);
+        if p.inside != Vec3::ZERO {
+            // Beer-Lambert over the segment; an escape from inside glass (an
+            // open mesh) is an infinite one.
+            let t = hit.map_or(f32::INFINITY, |h| h.t);
+            p.throughput *= Vec3::select(p.inside.cmpgt(Vec3::ZERO), (-p.inside * t).exp(), Vec3::ONE);
+        }
+        let Some(hit) = hit else {
             let emitted = self.lights.environment_radiance(p.direction);
             if emitted != Vec3::ZERO {
                 let weight = p.previous.map_or(1.0, |(_, pdf)| {
@@ -383,15 +395,14 @@ impl Tracer<'_> {
                 }
             }
             Surface::Dielectric { eta, absorption } => {
-                if !front {
-                    // The segment just traced ran inside: Beer-Lambert.
-                    p.throughput *= (-*absorption * hit.t).exp();
-                }
                 let eta = f64::from(if front { 1.0 / eta } else { *eta });
                 let (d, n) = (p.direction.as_dvec3(), geometric.as_dvec3());
                 let reflectance = fresnel_dielectric(-d.dot(n), eta);
                 let out = match refract(d, n, eta) {
-                    Some(t) if f64::from(p.sampler.get1d()) >= reflectance => t,
+                    Some(t) if f64::from(p.sampler.get1d()) >= reflectance => {
+                        p.inside = if front { *absorption } else { Vec3::ZERO };
+                        t
+                    }
                     _ => reflect(d, n),
                 };
                 self.continue_specular(p, hit.point, hit.normal, out.as_vec3());

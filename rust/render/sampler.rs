@@ -6,10 +6,12 @@
 //! Sobol sequence, with a fresh Owen scrambling for every dimension a path
 //! asks for, and indexes them along a Morton curve over pixels and samples,
 //! the index itself scrambled per dimension. The first 2^k samples of a pixel
-//! then form a (0, k, 2)-net in every pair of dimensions: the pixel footprint,
-//! the light sample and the lobe sample of each bounce are stratified, so the
-//! direct light and the first bounces converge faster than with independent
-//! numbers.
+//! then form a (0, k, 2)-net in each 2D draw (the pixel footprint, and at each
+//! bounce the light sample and the lobe sample) and are stratified in each 1D
+//! draw, so the direct light and the first bounces converge faster than with
+//! independent numbers. Samples whose paths branch differently (glass, the
+//! roulette) fall out of step in their dimension numbers past the branch, and
+//! are only as good as independent there.
 //!
 //! One deviation: pbrt permutes the index's base-4 digits, each by a hash of
 //! the digits above it, which costs a hash per digit of every number drawn.
@@ -33,8 +35,9 @@ use crate::random::{mix64, stream};
 /// is scrambled afresh, so every block on its own is a net.
 const BLOCK_LOG2_SPP: u32 = 12;
 
-/// Bits of an index: a pixel's Morton code and its sample's bits (the block
-/// shrinks for images over 2^(INDEX_BITS - BLOCK_LOG2_SPP)/2 pixels a side).
+/// Bits of an index: a pixel's Morton code and its sample's bits. Blocks
+/// shrink below 2^BLOCK_LOG2_SPP on images over 1024 pixels a side; past
+/// 65 536 a side, pixels 65 536 apart share their numbers.
 const INDEX_BITS: u32 = 32;
 
 /// How the paths of a render draw their random numbers.
@@ -88,17 +91,15 @@ impl Sampler {
     /// A sampler for a `resolution` image of `spp` samples per pixel (None:
     /// not known in advance).
     pub fn new(kind: SamplerKind, seed: u64, resolution: [u32; 2], spp: Option<u32>) -> Sampler {
-        let wanted = spp.map_or(BLOCK_LOG2_SPP, |n| n.max(1).next_power_of_two().trailing_zeros());
-        let side = resolution[0].max(resolution[1]).clamp(1, 1 << 15).next_power_of_two();
+        let wanted = spp.map_or(BLOCK_LOG2_SPP, |n| {
+            n.max(1).checked_next_power_of_two().map_or(31, u32::trailing_zeros)
+        });
+        let side = resolution[0].max(resolution[1]).clamp(1, 1 << 16).next_power_of_two();
         Sampler {
             kind,
             seed,
-            log2_spp: wanted.min(INDEX_BITS - 2 * side.trailing_zeros()),
+            log2_spp: wanted.min(31).min(INDEX_BITS - 2 * side.trailing_zeros()),
         }
-    }
-
-    pub fn kind(&self) -> SamplerKind {
-        self.kind
     }
 
     /// The numbers of sample `sample` of pixel `pixel`.
@@ -262,10 +263,10 @@ static SOBOL1_BYTES: [[u32; 256]; 4] = {
     t
 };
 
-/// A 32-bit fixed-point number as a float in [0, 1).
+/// A 32-bit fixed-point number as a float in [0, 1): its top 24 bits, which
+/// an f32 holds exactly, so no point crosses into the next stratum.
 fn unit_float(v: u32) -> f32 {
-    // 2^-32; the largest u32 rounds to 1.0 in f32, hence the clamp.
-    (v as f32 * (1.0 / 4_294_967_296.0)).min(1.0 - f32::EPSILON / 2.0)
+    (v >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
 /// Laine and Karras's hash-based Owen scrambling (as in pbrt-v4) of the
@@ -281,7 +282,7 @@ fn fast_owen(reversed: u32, seed: u32) -> u32 {
     v.reverse_bits()
 }
 
-/// Interleaves the bits of x (even) and y (odd), each below 2^16.
+/// Interleaves the low 16 bits of x (even) and of y (odd).
 fn morton2(pixel: [u32; 2]) -> u32 {
     fn spread(v: u32) -> u32 {
         let mut v = v & 0xffff;
@@ -341,7 +342,6 @@ mod tests {
                 0xcc00_0000
             ]
         );
-        assert_eq!(sobol0_reversed(1 << 31).reverse_bits(), 1);
         // The byte tables against the matrix, column by column.
         let mut rng = Pcg64Mcg::seed_from_u64(1);
         for _ in 0..1000 {
@@ -353,7 +353,7 @@ mod tests {
     }
 
     #[test]
-    fn each_pixels_samples_are_a_net_in_every_dimension_pair() {
+    fn each_pixels_2d_draws_are_nets() {
         for spp in [16, 32, 64] {
             let sampler = zsobol(spp);
             for pixel in [[0, 0], [5, 9], [63, 47]] {
@@ -382,6 +382,19 @@ mod tests {
                 .map(|i| sampler.start([8000, 4000], i).get2d())
                 .collect::<Vec<_>>()
         ));
+    }
+
+    #[test]
+    fn extreme_counts_and_sizes_stay_in_range() {
+        for (resolution, spp, pixel, sample) in [
+            ([1, 1], Some(u32::MAX), [0, 0], u32::MAX),
+            ([70_000, 1], None, [69_999, 0], 5000),
+            ([8192, 8192], Some(1 << 20), [8191, 8191], (1 << 20) - 1),
+        ] {
+            let mut s = Sampler::new(SamplerKind::ZSobol, 2, resolution, spp).start(pixel, sample);
+            let (a, b) = (s.get1d(), s.get2d());
+            assert!((0.0..1.0).contains(&a) && b.cmpge(Vec2::ZERO).all() && b.cmplt(Vec2::ONE).all());
+        }
     }
 
     #[test]

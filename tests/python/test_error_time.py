@@ -38,3 +38,7 @@ def test_the_samplers_race_to_independent_volpaths_error(monkeypatch):
     assert "| learned (native) | 2.00 | 8.0x | not reached | - | > 8.00x sooner |" in md
     # The ladder table keeps a row per method and sampler.
     assert "| learned (native) [independent] |" in md
+    # Independent listed first: the same target, the race read the other way.
+    order = [r for r in runs if r["sampler"] == "independent"] + [r for r in runs if r["sampler"] == "zsobol"]
+    md = error_time.tables([dict(scene, runs=order)])
+    assert "| independent vs zsobol |" in md and "| volpath [independent] | 16.00 | 1.0x | 8.00 | 2.0x | 0.50x sooner |" in md

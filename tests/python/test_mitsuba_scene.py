@@ -82,15 +82,15 @@ def test_ply_holds_the_mesh(tmp_path):
     np.testing.assert_array_equal(faces["i"], indices)
 
 
-def test_absorbing_glass_reads_back_and_becomes_an_interior_medium(tmp_path):
+def test_absorbing_glass_reads_back(tmp_path):
     positions, indices = icosphere(2)
     scene = object_scene(positions, indices, ms.Medium((100.0,) * 3, (0.9,) * 3, 0.0, 1.33), (1.0, 1.0, 1.0))
-    glass = ms.Material("glass", "dielectric", eta=1.5, absorption=(0.5, 1.0, 2.0))
-    scene.meshes[0].material = glass
-    path = tmp_path / "glass.gltf"
-    ms.write_gltf(scene, path)
-    back = ms.read_gltf(path).meshes[0].material
-    assert back.kind == "dielectric" and back.eta == 1.5
-    np.testing.assert_allclose(back.absorption, glass.absorption, rtol=1e-6)
-    clear = ms.Material("clear", "dielectric", eta=1.5)
-    assert clear.absorption == (0.0, 0.0, 0.0)
+    for name, absorption in (("glass", (0.5, 1.0, 2.0)), ("clear", (0.0, 0.0, 0.0))):
+        scene.meshes[0].material = ms.Material(name, "dielectric", eta=1.5, absorption=absorption)
+        path = tmp_path / f"{name}.gltf"
+        ms.write_gltf(scene, path)
+        back = ms.read_gltf(path).meshes[0].material
+        assert back.kind == "dielectric" and back.eta == 1.5
+        np.testing.assert_allclose(back.absorption, absorption, rtol=1e-6)
+        # Clear glass is written without a volume, as the loader's default.
+        assert ("KHR_materials_volume" in path.read_text()) == (name == "glass")
