@@ -7,6 +7,7 @@
 use std::path::PathBuf;
 
 use sss::eval::agreement::{run, suite};
+use sss::inference::ModelSource;
 use sss::render::Method;
 
 /// Largest relative deviation from `volpath` that passes.
@@ -14,7 +15,7 @@ const TOLERANCE: f64 = 0.03;
 
 #[test]
 fn reduced_suite_agrees_with_the_walk_in_the_mesh() {
-    let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models");
+    let model = ModelSource::Dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models"));
     let cells = suite(true);
     let coarse_and_fine = cells.iter().filter_map(|c| c.resolution).collect::<Vec<_>>();
     assert_eq!(coarse_and_fine, [8, 72]);

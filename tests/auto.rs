@@ -64,7 +64,7 @@ fn auto_loads_no_model_where_nothing_asks_it() {
         let s = scene(sphere(), m, white.clone());
         let options = RenderOptions {
             model: ModelSource::Dir(PathBuf::from("/nonexistent/model")),
-            ..RenderOptions::fixed(Method::Auto, [8, 8], 2, 1, &model_dir())
+            ..RenderOptions::fixed(Method::Auto, [8, 8], 2, 1, ModelSource::Dir(model_dir()))
         };
         let mut renderer = Renderer::new(&s, options).expect("no model is needed");
         let (_, stats) = renderer.render().unwrap();
@@ -83,7 +83,7 @@ fn auto_asks_the_model_for_dense_media() {
         medium(200.0, 0.9999, 0.5, 1.33),
         Environment::Constant(Vec3::ONE),
     );
-    let options = RenderOptions::fixed(Method::Auto, [16, 16], 4, 1, &model_dir());
+    let options = RenderOptions::fixed(Method::Auto, [16, 16], 4, 1, ModelSource::Dir(model_dir()));
     let mut renderer = Renderer::new(&s, options.clone()).unwrap();
     let (_, stats) = renderer.render().unwrap();
     assert!(stats.backend.is_some());
@@ -153,7 +153,7 @@ fn no_seam_where_a_smooth_object_crosses_the_threshold() {
     let profile = |method| {
         let options = RenderOptions {
             threads: rayon::current_num_threads(),
-            ..RenderOptions::fixed(method, [size as u32; 2], 64, 3, &model_dir())
+            ..RenderOptions::fixed(method, [size as u32; 2], 64, 3, ModelSource::Dir(model_dir()))
         };
         let mut renderer = Renderer::new(&s, options).unwrap();
         let (film, stats) = renderer.render().unwrap();

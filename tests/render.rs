@@ -18,7 +18,7 @@ fn model_dir() -> PathBuf {
 }
 
 fn options(method: Method, spp: u32, size: u32) -> RenderOptions {
-    RenderOptions::fixed(method, [size; 2], spp, 7, &model_dir())
+    RenderOptions::fixed(method, [size; 2], spp, 7, ModelSource::Dir(model_dir()))
 }
 
 /// A camera at distance 4 on +z looking at the origin, framing a unit sphere.

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use glam::Vec3;
 use sss::eval::stress::{confirmed, furnace_check, run_cell, sweep, Summary, GAIN_SIGMAS};
+use sss::inference::ModelSource;
 use sss::render::Method;
 
 fn model_dir() -> PathBuf {
@@ -19,7 +20,7 @@ fn reduced_sweep_is_finite_without_energy_gain() {
     let mut reports = Vec::new();
     for cell in &cells {
         for method in Method::ALL {
-            let report = run_cell(cell, method, cell.spp(method), &model_dir()).unwrap();
+            let report = run_cell(cell, method, cell.spp(method), &ModelSource::Dir(model_dir())).unwrap();
             assert!(report.spp >= 2, "per-pixel standard errors need two passes");
             if !report.passed() {
                 eprintln!("FAIL {cell:?} {method}: {report:?}");

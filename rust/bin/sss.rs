@@ -12,7 +12,7 @@ use sss::dataset::Frame;
 use sss::descriptor::{FitOptions, VertexDescriptors};
 use sss::eval::trace::{BoundaryKind, Incidence, TraceConfig, TraceShape, TraceStats};
 use sss::geometry::{load::load_mesh, procedural::Shape, TriangleMesh};
-use sss::inference::{BackendChoice, ModelFiles};
+use sss::inference::{BackendChoice, ModelFiles, ModelSource};
 use sss::medium::Medium;
 use sss::{Error, Result};
 
@@ -51,9 +51,9 @@ struct AgreeArgs {
     /// The reduced suite (the one the test runs).
     #[arg(long)]
     reduced: bool,
-    /// Model directory of the `learned` method.
-    #[arg(long, default_value = "models")]
-    model: PathBuf,
+    /// Model directory of the `learned` method (default: the compiled-in model).
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
     /// Samples per pixel of every render.
     #[arg(long, default_value_t = 4096, value_parser = clap::value_parser!(u32).range(2..))]
     spp: u32,
@@ -85,7 +85,12 @@ fn agree(args: &AgreeArgs, threads: usize) -> Result<()> {
     let mut reports = Vec::with_capacity(cells.len());
     for cell in &cells {
         bar.set_message(format!("{} {}", cell.label, cell.shape.name()));
-        reports.push(sss::eval::agreement::run(cell, args.spp, &args.model, threads)?);
+        reports.push(sss::eval::agreement::run(
+            cell,
+            args.spp,
+            &model_source(&args.model),
+            threads,
+        )?);
         let json = serde_json::to_string(&reports).map_err(|e| Error::Other(e.to_string()))?;
         sss::io::write_atomically(&args.out, |tmp| {
             std::fs::write(tmp, &json).map_err(|e| Error::io(tmp, e))
@@ -107,9 +112,9 @@ struct StressArgs {
     /// The reduced sweep (the one the test runs).
     #[arg(long)]
     reduced: bool,
-    /// Model directory of the `learned` method.
-    #[arg(long, default_value = "models")]
-    model: PathBuf,
+    /// Model directory of the `learned` method (default: the compiled-in model).
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
     /// JSON report.
     #[arg(long, default_value = "bench/results/stress.json")]
     out: PathBuf,
@@ -141,12 +146,12 @@ fn stress(args: &StressArgs) -> Result<()> {
         ProgressStyle::with_template("stress {bar:40} {pos}/{len} runs {msg} eta {eta}").expect("valid template"),
     );
     let mut reports = Vec::with_capacity(cells.len() * Method::ALL.len());
+    let source = model_source(&args.model);
     for cell in &cells {
         for method in Method::ALL {
             bar.set_message(format!("{} {method}", cell.label));
-            let report = bar.suspend(|| {
-                sss::eval::stress::run_cell(cell, method, args.spp.unwrap_or(cell.spp(method)), &args.model)
-            })?;
+            let report = bar
+                .suspend(|| sss::eval::stress::run_cell(cell, method, args.spp.unwrap_or(cell.spp(method)), &source))?;
             if !report.passed() {
                 // Not bar.println: a hidden bar (no terminal) drops its lines.
                 bar.suspend(|| {
@@ -386,10 +391,11 @@ struct TraceArgs {
     /// Print the numbers as JSON.
     #[arg(long)]
     json: bool,
-    /// Draw the exits from the learned model in this folder instead of the
-    /// walk (same configuration, weighted by one minus its absorption).
-    #[arg(long, num_args = 0..=1, default_missing_value = "models", value_name = "DIR")]
-    model: Option<PathBuf>,
+    /// Draw the exits from the learned model in this folder (without DIR: the
+    /// compiled-in model) instead of the walk (same configuration, weighted by
+    /// one minus its absorption).
+    #[arg(long, num_args = 0..=1, value_name = "DIR")]
+    model: Option<Option<PathBuf>>,
     /// Inference backend for --model.
     #[arg(long, value_parser = one_of::<BackendChoice>(BackendChoice::ALL.map(BackendChoice::name)), default_value = "auto")]
     backend: BackendChoice,
@@ -444,7 +450,7 @@ fn trace(args: &TraceArgs) -> Result<()> {
     };
     if let Some(dir) = &args.model {
         let threads = rayon::current_num_threads();
-        let mut model = sss::inference::load(&ModelFiles::open(dir)?, args.backend, threads)?;
+        let mut model = sss::inference::load(&ModelFiles::load(model_source(dir))?, args.backend, threads)?;
         return trace_model(args, &sss::eval::trace::run_model(&config, model.as_mut())?);
     }
     let stats = sss::eval::trace::run(&config)?;
@@ -487,7 +493,7 @@ fn trace_model(args: &TraceArgs, stats: &sss::eval::trace::ModelTraceStats) -> R
             );
         }
         let json = serde_json::json!({
-            "model": args.model,
+            "model": args.model.as_ref().map(|dir| model_source(dir).path("").display().to_string()),
             "paths": stats.paths,
             "fractions": fractions,
             "rejected_entries": stats.rejected_entries,
@@ -670,9 +676,10 @@ fn gen_data(args: &GenDataArgs) -> Result<()> {
 
 #[derive(Args)]
 struct BenchInferArgs {
-    /// Model directory (model.json, features.onnx, decoder.onnx).
-    #[arg(long, default_value = "models")]
-    model: PathBuf,
+    /// Model directory (model.json, features.onnx, decoder.onnx); default:
+    /// the compiled-in model.
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
     /// Seconds of timing per table cell.
     #[arg(long, default_value_t = 0.2)]
     seconds: f64,
@@ -699,7 +706,7 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
     let (peak, isa) = peak_flops_per_core();
     // Resolved once, so the fallback is said once and not per thread count.
     let choice = args.backend.map(BackendChoice::resolve);
-    let files = ModelFiles::open(&args.model)?;
+    let files = ModelFiles::load(model_source(&args.model))?;
     let mut rows = Vec::new();
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -767,6 +774,11 @@ fn bench_infer(args: &BenchInferArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--model DIR`, or the compiled-in model without one.
+fn model_source(dir: &Option<PathBuf>) -> ModelSource {
+    dir.clone().map_or(ModelSource::Shipped, ModelSource::Dir)
 }
 
 fn main() -> ExitCode {

@@ -10,7 +10,6 @@
 //! standard error of the difference. Tessellations run from a fraction of
 //! sigma_n per edge to many, since the descriptor must not depend on them.
 
-use std::path::Path;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -18,6 +17,7 @@ use serde::Serialize;
 use crate::error::Result;
 use crate::eval::stress::{Cell, Solid, IMAGE};
 use crate::geometry::TriangleMesh;
+use crate::inference::ModelSource;
 use crate::render::{Method, RenderOptions, Renderer};
 
 /// The methods compared with `volpath`, and `volpath` itself first.
@@ -122,14 +122,14 @@ fn edge_sigma_n(cell: &Cell, mesh: &TriangleMesh) -> Result<f64> {
 }
 
 /// Renders `cell` with each of [`METHODS`] at `spp` (the model from `model`).
-pub fn run(cell: &Cell, spp: u32, model: &Path, threads: usize) -> Result<AgreementReport> {
+pub fn run(cell: &Cell, spp: u32, model: &ModelSource, threads: usize) -> Result<AgreementReport> {
     let scene = cell.scene()?;
     let mut means = Vec::new();
     for method in METHODS {
         let start = Instant::now();
         let options = RenderOptions {
             threads,
-            ..RenderOptions::fixed(method, [IMAGE; 2], spp, 11, model)
+            ..RenderOptions::fixed(method, [IMAGE; 2], spp, 11, model.clone())
         };
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;

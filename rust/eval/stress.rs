@@ -12,7 +12,6 @@
 //! The sweep is not the cartesian product of its axes: a base cell, each axis
 //! varied alone from it, then seeded random combinations of all axes.
 
-use std::path::Path;
 use std::time::Instant;
 
 use glam::{Affine3A, Mat3, Vec3};
@@ -22,6 +21,7 @@ use serde::Serialize;
 
 use crate::error::Result;
 use crate::geometry::procedural::Shape;
+use crate::inference::ModelSource;
 use crate::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
 use crate::render::{Method, RenderOptions, RenderStats, Renderer};
 
@@ -411,11 +411,11 @@ impl CellReport {
 ///
 /// A run whose image shows gains is confirmed by a second render
 /// ([`CONFIRM_SPP_FACTOR`]), whose check and statistics the report keeps.
-pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &Path) -> Result<CellReport> {
+pub fn run_cell(cell: &Cell, method: Method, spp: u32, model: &ModelSource) -> Result<CellReport> {
     let start = Instant::now();
     let scene = cell.scene()?;
     let render = |spp: u32, seed: u64| -> Result<CellRender> {
-        let options = RenderOptions::fixed(method, [IMAGE; 2], spp, seed, model);
+        let options = RenderOptions::fixed(method, [IMAGE; 2], spp, seed, model.clone());
         let mut renderer = Renderer::new(&scene, options)?;
         let (film, stats) = renderer.render()?;
         let check = furnace_check(&film.pixels(), &film.standard_errors(), f64::from(ENVIRONMENT));

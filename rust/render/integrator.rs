@@ -65,7 +65,7 @@ impl RenderOptions {
     /// A render of `method` at a fixed sample count, seeded, on one thread and
     /// without progress, with the model's native backend: what the evaluation
     /// suites and the tests render with.
-    pub fn fixed(method: Method, size: [u32; 2], spp: u32, seed: u64, model: &std::path::Path) -> Self {
+    pub fn fixed(method: Method, size: [u32; 2], spp: u32, seed: u64, model: ModelSource) -> Self {
         RenderOptions {
             width: size[0],
             height: size[1],
@@ -75,7 +75,7 @@ impl RenderOptions {
             seed,
             sampler: SamplerKind::default(),
             method,
-            model: ModelSource::Dir(model.to_path_buf()),
+            model,
             backend: BackendChoice::Native,
             threads: 1,
             progress: false,
