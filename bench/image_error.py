@@ -26,3 +26,11 @@ def time_to_error(rows: list[dict], target: float, key: str = "rel_mse_corrected
     if rows and error(rows[0]) <= target:
         return rows[0]["seconds"]
     return None
+
+
+def reach_error(rows: list[dict], target: float, key: str = "rel_mse_corrected") -> tuple[float | None, bool]:
+    """time_to_error, and whether that time is only an upper bound: the
+    ladder was already below the target at its first budget."""
+    t = time_to_error(rows, target, key)
+    first = min(rows, key=lambda r: r["seconds"])
+    return t, t is not None and first[key] <= target

@@ -60,7 +60,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root
 from bench import mitsuba_scene as ms  # noqa: E402
 from bench.common import ROOT, machine, save_figure, write_json, write_text  # noqa: E402
-from bench.image_error import rel_mse, time_to_error  # noqa: E402
+from bench.image_error import reach_error, rel_mse  # noqa: E402
 
 CHUNK = 256  # reference spp per seeded chunk
 TORUS = "torus"
@@ -170,42 +170,51 @@ def chunk_stats(images: list[np.ndarray]) -> tuple[np.ndarray, float]:
     return mean, float(np.mean(stack.var(axis=0, ddof=1) / len(images) / (mean**2 + 1e-2)))
 
 
+def cached_chunks(folder: Path, stem: str, spp: int, what: str, render) -> tuple[list[np.ndarray], float]:
+    """max(2, spp // CHUNK) chunks of CHUNK spp, chunk i seeded 1000 (i + 1)
+    and cached as folder/<stem>-<i>.exr beside its .json: `render(path, seed)`
+    writes the image and returns the record (with "seconds") to keep. The
+    images, and the seconds they took."""
+    images, seconds = [], 0.0
+    chunks = max(2, spp // CHUNK)
+    for i in range(chunks):
+        path = folder / f"{stem}-{i}.exr"
+        meta = path.with_suffix(".json")
+        if not (path.exists() and meta.exists()):
+            record = render(path, 1000 * (i + 1))
+            write_json(meta, record)
+            log(f"{folder.name}: {what} reference chunk {i + 1}/{chunks} {record['seconds']:.1f} s")
+        images.append(ms.read_exr(path))
+        seconds += json.loads(meta.read_text())["seconds"]
+    return images, seconds
+
+
 def project_reference(gltf: Path, folder: Path, a) -> tuple[np.ndarray, float, dict]:
     """This project's volpath at --reference-spp in chunks of 256 spp seeded
     1000 (i + 1), cached as folder/reference-<i>.exr: the same command and
     files as bench/eval/error_time.py's references."""
-    images, seconds = [], 0.0
-    chunks = max(2, a.reference_spp // CHUNK)
-    for i in range(chunks):
-        path = folder / f"reference-{i}.exr"
-        meta = path.with_suffix(".json")
-        if not (path.exists() and meta.exists()):
-            _, stats = project_render(a, gltf, path, ["--sss", "volpath", "--spp", str(CHUNK), "--seed", str(1000 * (i + 1))])
-            write_json(meta, stats)
-            log(f"{folder.name}: volpath reference chunk {i + 1}/{chunks} {stats['seconds']:.1f} s")
-        images.append(ms.read_exr(path))
-        seconds += json.loads(meta.read_text())["seconds"]
+
+    def render(path: Path, seed: int) -> dict:
+        return project_render(a, gltf, path, ["--sss", "volpath", "--spp", str(CHUNK), "--seed", str(seed)])[1]
+
+    images, seconds = cached_chunks(folder, "reference", a.reference_spp, "volpath", render)
     mean, noise = chunk_stats(images)
-    return mean, noise, {"renderer": "volpath (this project)", "spp": chunks * CHUNK, "seconds": seconds, "rel_mse_noise": noise}
+    return mean, noise, {"renderer": "volpath (this project)", "spp": len(images) * CHUNK, "seconds": seconds, "rel_mse_noise": noise}
 
 
 def mitsuba_reference(mitsuba: Mitsuba, folder: Path, a) -> tuple[np.ndarray, float, dict]:
     """Mitsuba's volpath without roulette at --mitsuba-reference-spp, in seeded
     chunks (cached): the independent check of the reference's mean."""
-    images, seconds = [], 0.0
-    chunks = max(2, a.mitsuba_reference_spp // CHUNK)
-    for i in range(chunks):
-        path = folder / f"reference-mitsuba-no-rr-x{a.mitsuba_scale:g}-{i}.exr"
-        meta = path.with_suffix(".json")
-        if not (path.exists() and meta.exists()):
-            image, t = mitsuba.render(CHUNK, seed=1000 * (i + 1))
-            ms.write_exr(path, image)
-            write_json(meta, {"spp": CHUNK, "seed": 1000 * (i + 1), "seconds": t, "variant": a.variant_set})
-            log(f"{folder.name}: Mitsuba reference chunk {i + 1}/{chunks} {t:.1f} s")
-        images.append(ms.read_exr(path))
-        seconds += json.loads(meta.read_text())["seconds"]
+
+    def render(path: Path, seed: int) -> dict:
+        image, t = mitsuba.render(CHUNK, seed=seed)
+        ms.write_exr(path, image)
+        return {"spp": CHUNK, "seed": seed, "seconds": t, "variant": a.variant_set}
+
+    stem = f"reference-mitsuba-no-rr-x{a.mitsuba_scale:g}"
+    images, seconds = cached_chunks(folder, stem, a.mitsuba_reference_spp, "Mitsuba", render)
     mean, noise = chunk_stats(images)
-    return mean, noise, {"renderer": "Mitsuba volpath, no roulette", "spp": chunks * CHUNK, "seconds": seconds,
+    return mean, noise, {"renderer": "Mitsuba volpath, no roulette", "spp": len(images) * CHUNK, "seconds": seconds,
                          "rel_mse_noise": noise, "variant": a.variant_set}  # fmt: skip
 
 
@@ -285,11 +294,10 @@ def evaluate(name: str, a) -> dict:
     target = max(top["rel_mse_corrected"], 1e-6)
     reach = {}
     for method in [*MITSUBA, *a.methods]:
-        rows = sorted((r for r in runs if r["method"] == method), key=lambda r: r["seconds"])
-        t = time_to_error(rows, target)
+        rows = [r for r in runs if r["method"] == method]
+        t, bound = reach_error(rows, target)
         setup = float(np.median([r["setup_seconds"] for r in rows]))
-        # Already below the target at the smallest budget: the time is an upper bound.
-        reach[method] = {"seconds": t, "setup_seconds": setup, "bound": rows[0]["rel_mse_corrected"] <= target,
+        reach[method] = {"seconds": t, "setup_seconds": setup, "bound": bound,
                          "speed_up": None if t is None else top["seconds"] / t,
                          "speed_up_with_setup": None if t is None else (top["seconds"] + top["setup_seconds"]) / (t + setup)}  # fmt: skip
     return {"scene": name, "reference": ref_record, "mitsuba_reference": check_record, "target_method": top["method"],

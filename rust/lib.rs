@@ -6,6 +6,23 @@
 //! descriptor's kernel size. [`scenes`] builds the project's glTF scenes, and
 //! [`eval`] holds the tools that measure the pipeline against its references.
 
+/// `FromStr` for a closed set of named values, a type with `ALL` and
+/// `name()`: exactly those names parse, anything else is "unknown WHAT".
+macro_rules! parse_by_name {
+    ($type:ty, $what:literal) => {
+        impl std::str::FromStr for $type {
+            type Err = String;
+
+            fn from_str(s: &str) -> std::result::Result<Self, String> {
+                <$type>::ALL
+                    .into_iter()
+                    .find(|v| v.name() == s)
+                    .ok_or_else(|| format!(concat!("unknown ", $what, " '{}'"), s))
+            }
+        }
+    };
+}
+
 pub mod dataset;
 pub mod descriptor;
 pub mod error;

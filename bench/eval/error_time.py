@@ -33,7 +33,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: bench, jax_train
-from bench.image_error import rel_mse, rmse, time_to_error  # noqa: E402
+from bench.image_error import reach_error, rel_mse, rmse, time_to_error  # noqa: E402
 from bench.common import (  # noqa: E402
     METHODS,
     ROOT,
@@ -238,14 +238,6 @@ def label(method: str, backend: str, sampler: str) -> str:
     return name if sampler == "zsobol" else f"{name} [{sampler}]"
 
 
-def reach(rows: list[dict], target: float) -> tuple[float | None, bool]:
-    """The time to `target` (None: not reached), and whether it is only an
-    upper bound: the ladder was already below the target at its first budget."""
-    t = time_to_error(rows, target)
-    first = min(rows, key=lambda r: r["seconds"])
-    return t, t is not None and first["rel_mse_corrected"] <= target
-
-
 def bias_and_variance(rows: list[dict], key: str = "rel_mse_corrected") -> tuple[float, float]:
     """Least-squares fit relMSE(t) = bias + c / t over the ladder (both >= 0):
     the bias term is the error left as the noise goes to zero."""
@@ -299,7 +291,7 @@ def tables(results: list[dict]) -> str:
                    + (f" | {first} vs {other} |" if len(samplers) > 1 else " |"))
         out.append("|---|" + "---|---|" * len(samplers) + ("---|" if len(samplers) > 1 else ""))
         for method, backend in METHODS:
-            reached = {s: reach(rows_of[(method, backend, s)], target)
+            reached = {s: reach_error(rows_of[(method, backend, s)], target)
                        for s in samplers if (method, backend, s) in rows_of}
             if not reached:
                 continue

@@ -45,16 +45,7 @@ pub enum Frame {
     Authors,
 }
 
-impl std::str::FromStr for Frame {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        Frame::ALL
-            .into_iter()
-            .find(|f| f.name() == s)
-            .ok_or_else(|| format!("unknown frame '{s}'"))
-    }
-}
+parse_by_name!(Frame, "frame");
 
 impl Frame {
     pub const ALL: [Frame; 2] = [Frame::Normal, Frame::Authors];

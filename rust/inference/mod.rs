@@ -281,16 +281,7 @@ impl BssrdfModel for OrtBackend {
     }
 }
 
-impl std::str::FromStr for BackendChoice {
-    type Err = String;
-
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        BackendChoice::ALL
-            .into_iter()
-            .find(|b| b.name() == s)
-            .ok_or_else(|| format!("unknown backend '{s}'"))
-    }
-}
+parse_by_name!(BackendChoice, "backend");
 
 /// Which backend to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -67,16 +67,7 @@ impl std::fmt::Display for SamplerKind {
     }
 }
 
-impl std::str::FromStr for SamplerKind {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        SamplerKind::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown sampler '{s}'"))
-    }
-}
+parse_by_name!(SamplerKind, "sampler");
 
 /// The sampler of one render: hands each (pixel, sample) its [`PixelSampler`].
 #[derive(Clone, Copy, Debug)]
