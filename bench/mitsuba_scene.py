@@ -15,7 +15,9 @@ multiscatterColor by the Kulla-Conty inversion, g = scatterAnisotropy, eta =
 KHR_materials_ior; extras override), else a smooth dielectric when
 KHR_materials_transmission has a factor > 0 (absorbing inside where
 KHR_materials_volume gives an attenuation), else diffuse with
-baseColorFactor; emission = emissiveFactor x emissive strength.
+baseColorFactor where the metallic-roughness material has neither metal nor
+specular layer (any other is refused); emission = emissiveFactor x emissive
+strength.
 `write_gltf` writes a `Scene` for `render`, so that a bench describes a scene
 once, writes it as glTF, and hands both renderers what `read_gltf` makes of
 that file.
@@ -213,8 +215,16 @@ def _material(m: dict, index: int) -> Material:
             colour = volume.get("attenuationColor", [1, 1, 1])
             absorption = tuple(-math.log(c) / volume["attenuationDistance"] for c in colour)
         return Material(name, "dielectric", eta=float(ior), absorption=absorption, emission=emission)
-    base = m.get("pbrMetallicRoughness", {}).get("baseColorFactor", [1, 1, 1, 1])
-    return Material(name, "diffuse", albedo=_rgb(base), emission=emission)
+    pbr = m.get("pbrMetallicRoughness", {})
+    specular = ext.get("KHR_materials_specular", {}).get("specularFactor", 1.0)
+    if pbr.get("metallicFactor", 1.0) > 0.0 or specular > 0.0:
+        # Mitsuba's principled BSDF is another model (Disney's diffuse, its
+        # own Fresnel): no like-for-like translation, so none at all.
+        raise ValueError(
+            f"material {name!r}: a metallic-roughness BRDF with a metal or a specular layer; "
+            "only its Lambertian case (metallicFactor 0, KHR_materials_specular.specularFactor 0) is translated"
+        )
+    return Material(name, "diffuse", albedo=_rgb(pbr.get("baseColorFactor", [1, 1, 1, 1])), emission=emission)
 
 
 def read_gltf(path: Path) -> Scene:
@@ -319,6 +329,7 @@ def _material_json(m: Material) -> dict:
     out: dict = {"name": m.name, "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 1.0}}
     if m.kind == "diffuse":
         out["pbrMetallicRoughness"]["baseColorFactor"] = [*map(float, m.albedo), 1.0]
+        out["extensions"] = {"KHR_materials_specular": {"specularFactor": 0.0}}
     elif m.kind == "dielectric":
         out["extensions"] = {
             "KHR_materials_transmission": {"transmissionFactor": 1.0},

@@ -1,6 +1,6 @@
 //! The renderer's physics and bookkeeping, on scenes built in code: the
 //! furnace (no energy gain, volpath exact), method agreement on a sphere,
-//! determinism across thread counts, the stratified sampler's gain and its
+//! the metallic-roughness BRDF's furnace, determinism across thread counts, the stratified sampler's gain and its
 //! agreement with independent sampling, skipping what a scene does not use, and
 //! the `render` binary's refusal of bad arguments.
 
@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use glam::{Affine3A, Vec3};
 use sss::geometry::procedural::Shape;
 use sss::inference::{BackendChoice, ModelSource};
+use sss::render::metallic_roughness::MetallicRoughness;
 use sss::render::sampler::SamplerKind;
 use sss::render::scene::{Camera, Environment, Material, Object, Scene, SubsurfaceMedium, Surface};
 use sss::render::{Method, RenderOptions, Renderer};
@@ -187,6 +188,31 @@ fn absorbing_glass_follows_beer_lambert() {
         ((centre - expected) / expected).abs().max_element() < 2e-3,
         "{centre} vs {expected}"
     );
+}
+
+/// A white metallic-roughness sphere in a white furnace, as a conductor and
+/// as a dielectric layer over a white base, from roughness 0.05 to 1: the
+/// disc returns the environment within 4 standard errors and 0.5%, neither
+/// gaining nor losing (single-scattering GGX alone would lose 7-69% at
+/// normal incidence from roughness 0.5 on).
+#[test]
+fn glossy_sphere_in_a_furnace_keeps_its_energy() {
+    let mut scene = sphere_scene(PLAIN_MEDIUM, 1.0);
+    let size = 24;
+    for roughness in [0.05, 0.3, 0.6, 1.0] {
+        for metallic in [1.0, 0.0] {
+            let brdf = MetallicRoughness::new(Vec3::ONE, metallic, roughness, 1.5, 1.0, Vec3::ONE);
+            scene.materials[0].surface = Surface::Glossy(Box::new(brdf));
+            let (pixels, _) = render(&scene, options(Method::Volpath, 16, size));
+            assert!(pixels.iter().all(|p| p.is_finite()));
+            let (mean, se) = disc_mean(&pixels, size, 1);
+            eprintln!("glossy furnace r {roughness} m {metallic}: {mean:.4} +- {se:.4}");
+            assert!(
+                (mean - 1.0).abs() <= 4.0 * se + 5e-3,
+                "r {roughness} m {metallic}: {mean} +- {se}"
+            );
+        }
+    }
 }
 
 /// A medium for tests that need some SSS material on the sphere.

@@ -900,6 +900,46 @@ fn environment_maps() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// glTF's core material: a metal or a specular layer is the metallic-roughness
+/// BRDF; specularFactor 0 without metal is exactly a Lambertian; factors out
+/// of their ranges are refused by name. glTF's default metallicFactor is 1.
+#[test]
+fn metallic_roughness_materials_load() {
+    let surface = |edit: &dyn Fn(&mut Value)| {
+        let path = edited("metallic-roughness", |j| edit(&mut j["materials"][2]));
+        let scene = load(&path, &LoadOptions::default()).unwrap();
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+        scene.materials[2].surface.clone()
+    };
+    let glossy = |s: &Surface| matches!(s, Surface::Glossy(_));
+    // The light's material, a Lambertian as written (specularFactor 0).
+    assert!(matches!(surface(&|_| {}), Surface::Diffuse { albedo } if albedo == Vec3::ZERO));
+    assert!(glossy(&surface(&|m| {
+        m.as_object_mut().unwrap().retain(|k, _| k == "name");
+    })));
+    assert!(glossy(&surface(&|m| {
+        m["extensions"]["KHR_materials_specular"]["specularFactor"] = json!(0.5);
+    })));
+    assert!(glossy(&surface(&|m| {
+        m["pbrMetallicRoughness"]["metallicFactor"] = json!(0.2);
+    })));
+    for (key, value, needle) in [
+        ("metallicFactor", 1.5, "metallicFactor 1.5"),
+        ("roughnessFactor", -0.1, "roughnessFactor -0.1"),
+    ] {
+        refuses(
+            "bad-factor",
+            |j| j["materials"][2]["pbrMetallicRoughness"][key] = json!(value),
+            &["material 'light'", needle, "[0, 1]"],
+        );
+    }
+    refuses(
+        "bad-specular",
+        |j| j["materials"][2]["extensions"]["KHR_materials_specular"]["specularColorFactor"] = json!([1, -1, 1]),
+        &["material 'light'", "specularColorFactor"],
+    );
+}
+
 /// Issue 37's viewer asset: no camera, no light, and an SSS material with a
 /// public sample's parameters (transmission 1; attenuation (0.368, 0.486,
 /// 0.396) over 0.0169 with a thickness texture; multiscatter (0.168, 0.527,

@@ -38,6 +38,8 @@ enum Command {
     BenchInfer(BenchInferArgs),
     /// (Re)write the project's glTF scenes (.gltf + .bin) into a folder.
     Scenes(ScenesArgs),
+    /// (Re)compute the GGX albedo table that the renderer compiles in.
+    Tables(TablesArgs),
     /// Numerical-stability sweep of every method in a white furnace; fails on
     /// any non-finite value or energy gain.
     Stress(StressArgs),
@@ -203,6 +205,19 @@ fn scenes(args: &ScenesArgs) -> Result<()> {
         let bytes = std::fs::metadata(path.with_extension("bin")).map_or(0, |m| m.len());
         println!("{:<24} {:>8.1} KiB of geometry", path.display(), bytes as f64 / 1024.0);
     }
+    Ok(())
+}
+
+#[derive(Args)]
+struct TablesArgs {
+    /// Output file.
+    #[arg(long, default_value = "rust/render/tables/ggx_albedo.bin")]
+    out: PathBuf,
+}
+
+fn tables(args: &TablesArgs) -> Result<()> {
+    sss::render::metallic_roughness::AlbedoTable::compute().write(&args.out)?;
+    println!("wrote {}", args.out.display());
     Ok(())
 }
 
@@ -795,6 +810,7 @@ fn main() -> ExitCode {
         Command::GenData(args) => gen_data(args),
         Command::BenchInfer(args) => bench_infer(args),
         Command::Scenes(args) => scenes(args),
+        Command::Tables(args) => tables(args),
         Command::Stress(args) => stress(args),
     };
     match result {

@@ -1,12 +1,13 @@
 //! The non-delta lobes a path vertex samples and next-event estimation
-//! evaluates: Lambertian reflection, and the directional exit term S_d of the
-//! BSSRDF (Eq. 9), a cosine lobe weighted by the boundary's Fresnel
-//! transmittance.
+//! evaluates: Lambertian reflection, glTF's metallic-roughness BRDF, and the
+//! directional exit term S_d of the BSSRDF (Eq. 9), a cosine lobe weighted by
+//! the boundary's Fresnel transmittance.
 
 use std::f32::consts::FRAC_1_PI;
 
 use glam::{Vec2, Vec3};
 
+use super::metallic_roughness::MetallicRoughness;
 use super::sampling::{cosine_hemisphere, cosine_hemisphere_pdf};
 use crate::descriptor::frame_from_z;
 use crate::volpath::fresnel::fresnel_dielectric;
@@ -48,8 +49,9 @@ impl ExitLobe {
 
 /// A lobe around the unit normal `n` of the side the path is on.
 #[derive(Clone, Copy, Debug)]
-pub enum Lobe {
+pub enum Lobe<'a> {
     Diffuse { albedo: Vec3 },
+    Glossy(&'a MetallicRoughness),
     Exit(ExitLobe),
 }
 
@@ -61,40 +63,58 @@ pub struct LobeSample {
     pub pdf: f32,
 }
 
-impl Lobe {
-    /// f(wi) cos(theta_i) for unit `wi`; zero below the surface.
-    pub fn eval_cos(&self, n: Vec3, wi: Vec3) -> Vec3 {
+impl Lobe<'_> {
+    /// f(wo, wi) cos(theta_i) for unit `wo` (towards the viewer) and `wi`;
+    /// zero below the surface.
+    pub fn eval_cos(&self, n: Vec3, wo: Vec3, wi: Vec3) -> Vec3 {
         let cos = n.dot(wi);
         if cos <= 0.0 {
             return Vec3::ZERO;
         }
         match self {
             Lobe::Diffuse { albedo } => *albedo * (FRAC_1_PI * cos),
+            Lobe::Glossy(brdf) => {
+                let to_local = frame_from_z(n.as_dvec3()).as_mat3().transpose();
+                brdf.eval_cos(to_local * wo, to_local * wi)
+            }
             Lobe::Exit(lobe) => Vec3::splat(lobe.weight(cos) * FRAC_1_PI * cos),
         }
     }
 
-    pub fn pdf(&self, n: Vec3, wi: Vec3) -> f32 {
-        cosine_hemisphere_pdf(n.dot(wi))
+    pub fn pdf(&self, n: Vec3, wo: Vec3, wi: Vec3) -> f32 {
+        match self {
+            Lobe::Glossy(brdf) => {
+                let to_local = frame_from_z(n.as_dvec3()).as_mat3().transpose();
+                brdf.pdf(to_local * wo, to_local * wi)
+            }
+            _ => cosine_hemisphere_pdf(n.dot(wi)),
+        }
     }
 
-    pub fn sample(&self, n: Vec3, u: Vec2) -> Option<LobeSample> {
-        let local = cosine_hemisphere(u);
-        let wi = (frame_from_z(n.as_dvec3()).as_mat3() * local).normalize();
-        let cos = local.z;
-        if cos <= 0.0 {
-            return None;
-        }
-        let weight = match self {
-            Lobe::Diffuse { albedo } => *albedo,
-            Lobe::Exit(lobe) => Vec3::splat(lobe.weight(cos)),
+    pub fn sample(&self, n: Vec3, wo: Vec3, u: Vec2) -> Option<LobeSample> {
+        let to_world = frame_from_z(n.as_dvec3()).as_mat3();
+        let (local, weight, pdf) = match self {
+            Lobe::Glossy(brdf) => {
+                let s = brdf.sample(to_world.transpose() * wo, u)?;
+                (s.wi, s.weight, s.pdf)
+            }
+            Lobe::Diffuse { albedo } => sample_cosine(u, |_| *albedo)?,
+            Lobe::Exit(lobe) => sample_cosine(u, |cos| Vec3::splat(lobe.weight(cos)))?,
         };
         Some(LobeSample {
-            wi,
+            wi: (to_world * local).normalize(),
             weight,
-            pdf: cosine_hemisphere_pdf(cos),
+            pdf,
         })
     }
+}
+
+/// A cosine-distributed local direction, the weight of a lobe proportional to
+/// `weight(cos) cos / pi`, and its pdf.
+fn sample_cosine(u: Vec2, weight: impl Fn(f32) -> Vec3) -> Option<(Vec3, Vec3, f32)> {
+    let local = cosine_hemisphere(u);
+    let cos = local.z;
+    (cos > 0.0).then(|| (local, weight(cos), cosine_hemisphere_pdf(cos)))
 }
 
 #[cfg(test)]
@@ -112,9 +132,9 @@ mod tests {
             let samples = 200_000;
             for i in 0..samples {
                 let u = Vec2::new((i as f32 + 0.5) / samples as f32, (i as f32 * 0.618_034).fract());
-                let s = lobe.sample(n, u).unwrap();
+                let s = lobe.sample(n, n, u).unwrap();
                 sum += f64::from(s.weight.x);
-                let direct = lobe.eval_cos(n, s.wi).x / lobe.pdf(n, s.wi);
+                let direct = lobe.eval_cos(n, n, s.wi).x / lobe.pdf(n, n, s.wi);
                 assert!((direct - s.weight.x).abs() < 1e-3 * s.weight.x.max(1.0));
             }
             let mean = sum / samples as f64;
@@ -122,6 +142,9 @@ mod tests {
         }
         assert!((ExitLobe::new(1.0).normalisation - 1.0).abs() < 1e-6);
         // Below the surface nothing is emitted.
-        assert_eq!(Lobe::Exit(ExitLobe::new(1.5)).eval_cos(Vec3::Z, -Vec3::Z), Vec3::ZERO);
+        assert_eq!(
+            Lobe::Exit(ExitLobe::new(1.5)).eval_cos(Vec3::Z, Vec3::Z, -Vec3::Z),
+            Vec3::ZERO
+        );
     }
 }

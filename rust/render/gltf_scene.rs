@@ -2,8 +2,8 @@
 //! hierarchy in world space, one [`Object`] per triangle primitive instance.
 //!
 //! Materials, one per glTF material (primitives without one get a grey diffuse
-//! of albedo 0.8); textures, the metallic-roughness BRDF and rough boundaries
-//! are left out, each with a warning that names what:
+//! of albedo 0.8); textures and rough boundaries are left out, each with a
+//! warning that names what:
 //!
 //! * emission = `emissiveFactor` x `KHR_materials_emissive_strength` (default 1).
 //! * **Subsurface** when the material has `KHR_materials_volume_scatter` (read
@@ -22,7 +22,12 @@
 //!   (eta = ior, default 1.5), absorbing inside by Beer-Lambert where
 //!   `KHR_materials_volume` gives an attenuation: -ln(attenuationColor) /
 //!   attenuationDistance per unit length.
-//! * else **Diffuse** with albedo `baseColorFactor` (rgb).
+//! * else the **metallic-roughness** BRDF of `baseColorFactor` (rgb),
+//!   `metallicFactor` and `roughnessFactor`, its dielectric layer set by the
+//!   ior and `KHR_materials_specular` (`specularFactor`,
+//!   `specularColorFactor`). Without metal or specular layer
+//!   (`specularFactor` 0) it is exactly a Lambertian, and shaded as one
+//!   (**Diffuse**).
 //!
 //! An SSS object must be a closed mesh (the walk needs an inside), unless
 //! [`LoadOptions::allow_open_sss`]; a closed one wound inward is flipped.
@@ -45,6 +50,7 @@ use glam::{Affine3A, Mat4, Vec3};
 use serde::Deserialize;
 use serde_json::Value;
 
+use super::metallic_roughness::MetallicRoughness;
 use super::scene::{Camera, Environment, Material, Object, PunctualLight, Scene, SubsurfaceMedium, Surface};
 use crate::error::{Error, Result};
 use crate::geometry::load::{default_scene, import_gltf, world_nodes, world_triangles};
@@ -254,31 +260,58 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
             absorption: absorption(m, &fail)?,
         }
     } else {
-        let albedo = Vec3::from_slice(&pbr.base_color_factor()[..3]);
-        if !(albedo.is_finite() && albedo.min_element() >= 0.0 && albedo.max_element() <= 1.0) {
-            return Err(fail(format!("baseColorFactor {albedo} must lie in [0, 1]")));
+        let brdf = metallic_roughness(m, ior, &fail)?;
+        if brdf.is_lambertian() {
+            Surface::Diffuse {
+                albedo: brdf.base_color(),
+            }
+        } else {
+            Surface::Glossy(Box::new(brdf))
         }
-        Surface::Diffuse { albedo }
     };
     let roughness = pbr.roughness_factor();
-    let metallic = pbr.metallic_factor();
-    match surface {
-        Surface::Diffuse { .. } if metallic > 0.0 || roughness < 1.0 => log::warn!(
-            "{}: material '{name}': metallicFactor {metallic} and roughnessFactor {roughness} are \
-             not modelled: a Lambertian of baseColorFactor",
-            path.display()
-        ),
-        Surface::Subsurface(_) | Surface::Dielectric { .. } if roughness > 0.0 => log::warn!(
+    if matches!(surface, Surface::Subsurface(_) | Surface::Dielectric { .. }) && roughness > 0.0 {
+        log::warn!(
             "{}: material '{name}': roughnessFactor {roughness} is not modelled: a smooth boundary",
             path.display()
-        ),
-        _ => {}
+        );
     }
     Ok(Material {
         name,
         emission,
         surface,
     })
+}
+
+/// The core material's factors, checked against their ranges.
+fn metallic_roughness(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Error) -> Result<MetallicRoughness> {
+    let pbr = m.pbr_metallic_roughness();
+    let base = Vec3::from_slice(&pbr.base_color_factor()[..3]);
+    if !(base.is_finite() && base.min_element() >= 0.0 && base.max_element() <= 1.0) {
+        return Err(fail(format!("baseColorFactor {base} must lie in [0, 1]")));
+    }
+    let unit = |what: &str, x: f32| {
+        if (0.0..=1.0).contains(&x) {
+            Ok(x)
+        } else {
+            Err(fail(format!("{what} {x} must lie in [0, 1]")))
+        }
+    };
+    let metallic = unit("metallicFactor", pbr.metallic_factor())?;
+    let roughness = unit("roughnessFactor", pbr.roughness_factor())?;
+    let (specular, color) = m.specular().map_or((1.0, Vec3::ONE), |s| {
+        (s.specular_factor(), Vec3::from(s.specular_color_factor()))
+    });
+    let specular = unit("KHR_materials_specular.specularFactor", specular)?;
+    if !(color.is_finite() && color.min_element() >= 0.0) {
+        return Err(fail(format!(
+            "KHR_materials_specular.specularColorFactor {color} must be finite and >= 0"
+        )));
+    }
+    if !(ior.is_finite() && ior >= 1.0) {
+        return Err(fail(format!("ior = {ior}: expected a finite value >= 1")));
+    }
+    Ok(MetallicRoughness::new(base, metallic, roughness, ior, specular, color))
 }
 
 /// The textures a material names, none of which the renderer reads: the core
@@ -299,6 +332,14 @@ fn ignored_textures(m: &gltf::Material) -> Vec<String> {
         (
             "KHR_materials_volume.thicknessTexture",
             m.volume().and_then(|v| v.thickness_texture()).is_some(),
+        ),
+        (
+            "KHR_materials_specular.specularTexture",
+            m.specular().and_then(|s| s.specular_texture()).is_some(),
+        ),
+        (
+            "KHR_materials_specular.specularColorTexture",
+            m.specular().and_then(|s| s.specular_color_texture()).is_some(),
         ),
     ];
     let mut names: Vec<String> = core

@@ -20,7 +20,7 @@ use glam::Vec3;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use super::accel::SceneGeometry;
+use super::accel::{SceneGeometry, SurfaceHit};
 use super::bsdf::Lobe;
 use super::camera::RasterCamera;
 use super::film::Film;
@@ -383,12 +383,21 @@ impl Tracer<'_> {
         let geometric = if front { hit.normal } else { -hit.normal };
         match &material.surface {
             Surface::Diffuse { albedo } => {
-                let shading = if hit.shading_normal.dot(geometric) >= 0.0 {
-                    hit.shading_normal
-                } else {
-                    -hit.shading_normal
-                };
+                let shading = shading_normal(&hit, geometric);
                 if self.scatter(p, hit.point, geometric, shading, Lobe::Diffuse { albedo: *albedo }) {
+                    Step::Continue
+                } else {
+                    Step::Done
+                }
+            }
+            Surface::Glossy(brdf) => {
+                if self.scatter(
+                    p,
+                    hit.point,
+                    geometric,
+                    shading_normal(&hit, geometric),
+                    Lobe::Glossy(brdf),
+                ) {
                     Step::Continue
                 } else {
                     Step::Done
@@ -449,7 +458,8 @@ impl Tracer<'_> {
         let u_light = p.sampler.get2d();
         let origin = point + geometric * self.geometry.epsilon;
         if let Some(light) = self.lights.sample(point, u_select, u_light) {
-            let f = lobe.eval_cos(shading, light.wi);
+            let wo = -p.direction;
+            let f = lobe.eval_cos(shading, wo, light.wi);
             if light.wi.dot(geometric) > 0.0 && f != Vec3::ZERO {
                 let blocked = match light.point {
                     Some(q) => self.geometry.occluded(origin, q - light.wi * self.geometry.epsilon),
@@ -459,13 +469,13 @@ impl Tracer<'_> {
                     let weight = if light.delta {
                         1.0
                     } else {
-                        power_heuristic(light.pdf, lobe.pdf(shading, light.wi))
+                        power_heuristic(light.pdf, lobe.pdf(shading, wo, light.wi))
                     };
                     p.radiance += p.throughput * f * light.radiance * (weight / light.pdf);
                 }
             }
         }
-        let Some(s) = lobe.sample(shading, p.sampler.get2d()) else {
+        let Some(s) = lobe.sample(shading, -p.direction, p.sampler.get2d()) else {
             return false;
         };
         if s.wi.dot(geometric) <= 0.0 {
@@ -546,5 +556,14 @@ impl Tracer<'_> {
                 true
             }
         }
+    }
+}
+
+/// The interpolated normal, turned to the side of `geometric` that the path is on.
+fn shading_normal(hit: &SurfaceHit, geometric: Vec3) -> Vec3 {
+    if hit.shading_normal.dot(geometric) >= 0.0 {
+        hit.shading_normal
+    } else {
+        -hit.shading_normal
     }
 }

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use glam::{Affine3A, Vec3};
 
+use super::metallic_roughness::MetallicRoughness;
 use crate::geometry::TriangleMesh;
 
 /// Everything a render needs.
@@ -54,6 +55,8 @@ pub struct Material {
 pub enum Surface {
     /// Lambertian reflection with this albedo (glTF baseColorFactor).
     Diffuse { albedo: Vec3 },
+    /// glTF's metallic-roughness BRDF, when it is not a plain Lambertian.
+    Glossy(Box<MetallicRoughness>),
     /// A smooth dielectric interface of relative index `eta` (glass):
     /// KHR_materials_transmission. Inside, light is absorbed but not
     /// scattered, `absorption` per unit length and channel (Beer-Lambert;

@@ -117,7 +117,11 @@ impl SceneBuilder {
         material.insert("name".into(), json!(name));
         let mut extensions: Vec<(&'static str, Value)> = Vec::new();
         let (base_color, roughness) = match &spec.surface {
-            SurfaceSpec::Diffuse { color } => (*color, 1.0),
+            SurfaceSpec::Diffuse { color } => {
+                // No specular layer: glTF's exact Lambertian.
+                extensions.push(("KHR_materials_specular", json!({ "specularFactor": 0.0 })));
+                (*color, 1.0)
+            }
             SurfaceSpec::Dielectric { ior } => {
                 extensions.push(("KHR_materials_transmission", json!({ "transmissionFactor": 1.0 })));
                 extensions.push(("KHR_materials_ior", json!({ "ior": num(*ior) })));

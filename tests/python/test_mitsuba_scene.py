@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from bench import mitsuba_scene as ms
 from bench.eval.unseen_meshes import icosphere, object_scene
@@ -94,3 +95,18 @@ def test_absorbing_glass_reads_back(tmp_path):
         np.testing.assert_allclose(back.absorption, absorption, rtol=1e-6)
         # Clear glass is written without a volume, as the loader's default.
         assert ("KHR_materials_volume" in path.read_text()) == (name == "glass")
+
+
+def test_only_the_lambertian_metallic_roughness_case_is_translated(repo_root, tmp_path):
+    """A floor of the project's scenes (specularFactor 0, not metallic) is
+    Mitsuba's `diffuse`; a metal or a specular layer has no like-for-like
+    Mitsuba BSDF and is refused by name."""
+    floor = {"name": "floor", "pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.5, 0.5, 1], "metallicFactor": 0.0},
+             "extensions": {"KHR_materials_specular": {"specularFactor": 0.0}}}
+    assert ms._material(floor, 0).kind == "diffuse"
+    for edit in ({"metallicFactor": 1.0}, {}):
+        m = {"name": "chrome", "pbrMetallicRoughness": {"metallicFactor": 0.0, **edit}}
+        with pytest.raises(ValueError, match="chrome"):
+            ms._material(m, 0)
+    scene = ms.read_gltf(repo_root / "scenes" / "default.gltf")
+    assert {m.material.kind for m in scene.meshes} >= {"diffuse", "subsurface"}
