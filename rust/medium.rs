@@ -113,6 +113,20 @@ pub fn effective_albedo(reduced: f64) -> f64 {
     -(-reduced * (-(-8.0f64).exp_m1())).ln_1p() / 8.0
 }
 
+/// Single-scattering albedo from the multiple-scattering colour A, the
+/// colour a thick slab of the medium shows (Kulla and Conty 2017, as in the
+/// KHR_materials_volume_scatter draft); clamped to [0, 1].
+pub fn albedo_from_multiscatter(a: f64) -> f64 {
+    let s = 4.09712 + 4.20863 * a - (9.59217 + 41.6808 * a + 17.7126 * a * a).sqrt();
+    (1.0 - s * s).clamp(0.0, 1.0)
+}
+
+/// Its inverse: A = (1 - s) (1 - 0.139 s) / (1 + 1.17 s), s = sqrt(1 - albedo).
+pub fn multiscatter_from_albedo(albedo: f64) -> f64 {
+    let s = (1.0 - albedo).max(0.0).sqrt();
+    (1.0 - s) * (1.0 - 0.139 * s) / (1.0 + 1.17 * s)
+}
+
 /// Inverse of Eq. 13: alpha' = (1 - e^(-8 alpha_eff')) / (1 - e^-8).
 pub fn reduced_albedo_from_effective(effective: f64) -> f64 {
     (-8.0 * effective).exp_m1() / (-8.0f64).exp_m1()
@@ -127,6 +141,18 @@ pub fn mad(reduced: f64, effective: f64, g: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The two Kulla-Conty maps invert each other (to the 6 digits of the
+    /// draft's constants), and a white medium shows white.
+    #[test]
+    fn multiscatter_colour_and_albedo_invert() {
+        for albedo in [0.0, 0.3, 0.8, 0.95, 0.999, 1.0] {
+            let back = albedo_from_multiscatter(multiscatter_from_albedo(albedo));
+            assert!((back - albedo).abs() < 2e-5, "{albedo} -> {back}");
+        }
+        assert!((multiscatter_from_albedo(1.0) - 1.0).abs() < 1e-12);
+        assert_eq!(multiscatter_from_albedo(0.0), 0.0);
+    }
 
     #[test]
     fn known_values() {

@@ -27,14 +27,17 @@ fn scene(shape: Shape, medium: SubsurfaceMedium, environment: Environment) -> Sc
             name: "object".into(),
             mesh: shape.mesh(64).unwrap(),
             material: 0,
+            attributes: Default::default(),
         }],
         materials: vec![Material {
             name: "medium".into(),
             emission: Vec3::ZERO,
             surface: Surface::Subsurface(medium),
+            textures: Default::default(),
         }],
         environment: Some(environment),
         punctual_lights: Vec::new(),
+        images: Vec::new(),
     }
 }
 
@@ -44,6 +47,7 @@ fn medium(sigma_t: f64, albedo: f64, g: f64, eta: f64) -> SubsurfaceMedium {
         albedo: [albedo; 3],
         g,
         eta,
+        roughness: 0.0,
     }
 }
 

@@ -40,14 +40,17 @@ fn sphere_scene(medium: SubsurfaceMedium, environment: f32) -> Scene {
             name: "sphere".into(),
             mesh: Shape::Sphere { radius: 1.0 }.mesh(48).unwrap(),
             material: 0,
+            attributes: Default::default(),
         }],
         materials: vec![Material {
             name: "medium".into(),
             emission: Vec3::ZERO,
             surface: Surface::Subsurface(medium),
+            textures: Default::default(),
         }],
         environment: Some(Environment::Constant(Vec3::splat(environment))),
         punctual_lights: Vec::new(),
+        images: Vec::new(),
     }
 }
 
@@ -82,6 +85,7 @@ fn furnace_no_energy_gain() {
         albedo: [1.0; 3],
         g: 0.0,
         eta: 1.0,
+        roughness: 0.0,
     };
     let scene = sphere_scene(medium, 1.0);
     for method in Method::ALL {
@@ -106,6 +110,7 @@ fn methods_agree_on_a_sphere() {
         albedo: [0.95; 3],
         g: 0.5,
         eta: 1.33,
+        roughness: 0.0,
     };
     let scene = sphere_scene(medium, 1.0);
     let size = 24;
@@ -147,6 +152,7 @@ fn deterministic_across_thread_counts() {
         albedo: [0.9, 0.8, 0.95],
         g: 0.3,
         eta: 1.4,
+        roughness: 0.0,
     };
     let scene = sphere_scene(medium, 1.0);
     for method in Method::ALL {
@@ -179,6 +185,7 @@ fn absorbing_glass_follows_beer_lambert() {
     scene.materials[0].surface = Surface::Dielectric {
         eta: 1.0,
         absorption: sigma_a,
+        roughness: 0.0,
     };
     let size = 33;
     let (pixels, _) = render(&scene, options(Method::Volpath, 4, size));
@@ -215,12 +222,67 @@ fn glossy_sphere_in_a_furnace_keeps_its_energy() {
     }
 }
 
+/// Rough boundaries in a white furnace, from roughness 0.05 to 1: a
+/// non-absorbing medium of index 1.33 behind a GGX interface returns the
+/// environment by every method that walks (within 4 standard errors and
+/// 0.5%), and no method gains more than noise or loses more than 5%; so does
+/// clear glass of index 1.5. The single-scattering interface alone would
+/// lose 0.4-22% per crossing (`volpath::interface`), compounded over the
+/// internal reflections.
+#[test]
+fn rough_boundaries_in_a_furnace_keep_their_energy() {
+    let size = 24;
+    for roughness in [0.05, 0.3, 0.53, 1.0] {
+        let medium = SubsurfaceMedium {
+            sigma_t: [10.0; 3],
+            albedo: [1.0; 3],
+            g: 0.0,
+            eta: 1.33,
+            roughness,
+        };
+        let mut scene = sphere_scene(medium, 1.0);
+        for method in Method::ALL {
+            let (pixels, stats) = render(&scene, options(method, 16, size));
+            assert!(pixels.iter().all(|p| p.is_finite()), "{method}: non-finite pixel");
+            let (mean, se) = disc_mean(&pixels, size, 1);
+            eprintln!(
+                "rough furnace r {roughness} {method}: {mean:.4} +- {se:.4}; {}",
+                stats.summary()
+            );
+            assert!(
+                mean <= 1.0 + 4.0 * se + 1e-6,
+                "r {roughness} {method}: energy gain {mean} +- {se}"
+            );
+            assert!(mean >= 0.95 - 4.0 * se, "r {roughness} {method}: loses {mean} +- {se}");
+            if method.walks_mesh() && method != Method::Auto {
+                assert!(
+                    (mean - 1.0).abs() <= 4.0 * se + 5e-3,
+                    "r {roughness} {method}: {mean} +- {se}"
+                );
+            }
+        }
+        scene.materials[0].surface = Surface::Dielectric {
+            eta: 1.5,
+            absorption: Vec3::ZERO,
+            roughness: roughness as f32,
+        };
+        let (pixels, _) = render(&scene, options(Method::Volpath, 16, size));
+        let (mean, se) = disc_mean(&pixels, size, 1);
+        eprintln!("rough glass furnace r {roughness}: {mean:.4} +- {se:.4}");
+        assert!(
+            (mean - 1.0).abs() <= 4.0 * se + 5e-3,
+            "glass r {roughness}: {mean} +- {se}"
+        );
+    }
+}
+
 /// A medium for tests that need some SSS material on the sphere.
 const PLAIN_MEDIUM: SubsurfaceMedium = SubsurfaceMedium {
     sigma_t: [10.0; 3],
     albedo: [0.9; 3],
     g: 0.0,
     eta: 1.0,
+    roughness: 0.0,
 };
 
 /// A scene without subsurface materials loads no model and precomputes
@@ -390,6 +452,7 @@ fn out_of_range_descriptors_are_clamped() {
         albedo: [0.9; 3],
         g: 0.0,
         eta: 1.0,
+        roughness: 0.0,
     };
     let (_, dense) = render(&sphere_scene(medium(20.0), 1.0), options(Method::Learned, 2, 8));
     assert_eq!(

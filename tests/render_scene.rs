@@ -93,6 +93,7 @@ fn committed_scenes_load() {
         albedo: [1.0; 3],
         g: 0.0,
         eta: 1.0,
+        roughness: 0.0,
     };
     assert_eq!(media(&furnace), [expected]);
     assert!(matches!(furnace.environment, Some(Environment::Constant(c)) if c == Vec3::ONE));
@@ -111,12 +112,38 @@ fn committed_scenes_load() {
     assert!(no_sss.materials.iter().any(|m| m.surface
         == Surface::Dielectric {
             eta: 1.5,
-            absorption: Vec3::ZERO
+            absorption: Vec3::ZERO,
+            roughness: 0.0,
         }));
 
     let tiny = load_committed("tiny");
     assert_eq!(media(&tiny).len(), 1);
     assert!(tiny.objects.iter().map(|o| o.mesh.indices.len()).sum::<usize>() < 1000);
+
+    // The gallery: what each image is meant to show must be in its file.
+    let metals = load_committed("gallery-metals");
+    let glossy = metals
+        .materials
+        .iter()
+        .filter(|m| matches!(m.surface, Surface::Glossy(_)));
+    assert_eq!(glossy.count(), 4);
+    let rough = load_committed("gallery-rough");
+    assert_eq!(
+        media(&rough).iter().map(|m| m.roughness).collect::<Vec<_>>(),
+        [0.0, 0.5, 1.0]
+    );
+    let textured = load_committed("gallery-textured");
+    assert_eq!(textured.images.len(), 2);
+    assert!(textured
+        .materials
+        .iter()
+        .all(|m| m.textures.base_color.is_some() || m.emission != Vec3::ZERO));
+    let viewer = load_committed("gallery-viewer");
+    let [m] = media(&viewer)[..] else { panic!() };
+    assert!((m.roughness - 0.53).abs() < 1e-6 && (m.eta - 1.38).abs() < 1e-6);
+    // Framed from +z and lit by the white environment, as a viewer would.
+    assert!(matches!(viewer.environment, Some(Environment::Constant(c)) if c == Vec3::ONE));
+    assert!(viewer.camera.world_from_camera.translation.z > 0.0);
 }
 
 /// The evaluation scenes of Figs. 1, 10 and 11: what each is for must hold in
@@ -222,6 +249,7 @@ fn volume_spec() -> VolumeSpec {
         multiscatter_color: Vec3::new(0.8, 0.7, 0.6),
         scatter_anisotropy: 0.2,
         ior: 1.4,
+        roughness: 0.0,
     }
 }
 
@@ -230,6 +258,7 @@ const EXACT: SubsurfaceMedium = SubsurfaceMedium {
     albedo: [0.9, 0.8, 0.7],
     g: -0.3,
     eta: 1.2,
+    roughness: 0.0,
 };
 
 /// Two SSS spheres (materials 0: volume, 1: extras) under an area light
@@ -322,7 +351,8 @@ fn written_scenes_load_back() {
         loaded.materials[3].surface,
         Surface::Dielectric {
             eta: 1.7,
-            absorption: Vec3::ZERO
+            absorption: Vec3::ZERO,
+            roughness: 0.0,
         }
     );
     assert_eq!(
@@ -688,7 +718,7 @@ fn out_of_range_media_are_refused() {
         j["materials"][0]["extensions"] = extensions;
     });
     let scene = load(&glass, &LoadOptions::default()).unwrap();
-    let Surface::Dielectric { eta, absorption } = scene.materials[0].surface else {
+    let Surface::Dielectric { eta, absorption, .. } = scene.materials[0].surface else {
         panic!("{:?}", scene.materials[0].surface)
     };
     let expected = -Vec3::new(0.5, 0.4, 0.3).map(f32::ln) / 0.1;
@@ -933,6 +963,12 @@ fn metallic_roughness_materials_load() {
             &["material 'light'", needle, "[0, 1]"],
         );
     }
+    // A transmissive material's roughnessFactor is its boundary's, checked alike.
+    refuses(
+        "bad-sss-roughness",
+        |j| j["materials"][0]["pbrMetallicRoughness"]["roughnessFactor"] = json!(1.5),
+        &["roughnessFactor 1.5", "[0, 1]"],
+    );
     refuses(
         "bad-specular",
         |j| j["materials"][2]["extensions"]["KHR_materials_specular"]["specularColorFactor"] = json!([1, -1, 1]),
@@ -944,7 +980,8 @@ fn metallic_roughness_materials_load() {
 /// public sample's parameters (transmission 1; attenuation (0.368, 0.486,
 /// 0.396) over 0.0169 with a thickness texture; multiscatter (0.168, 0.527,
 /// 0.591); ior 1.38; roughness 0.53; an occlusion texture). `render` draws
-/// it with a warning for each thing it leaves out, and a finite image.
+/// it with a warning for each thing it leaves out, and a finite image; the
+/// boundary is rough, as the file says.
 #[test]
 fn a_viewer_asset_renders_with_warnings() {
     let path = edited("viewer-asset", |j| {
@@ -984,11 +1021,16 @@ fn a_viewer_asset_renders_with_warnings() {
         "nothing emits light",
         "occlusionTexture",
         "KHR_materials_volume.thicknessTexture",
-        "roughnessFactor 0.53",
     ] {
         assert!(stderr.contains(needle), "no warning with '{needle}' in: {stderr}");
     }
+    assert!(!stderr.contains("roughnessFactor"), "{stderr}");
     let (_, _, pixels) = sss::render::film::read_exr(&image.with_extension("exr")).unwrap();
     assert!(pixels.iter().all(|p| p.is_finite()) && pixels.iter().any(|p| p.max_element() > 0.0));
+    let scene = load(&path, &LoadOptions::default()).unwrap();
+    let Surface::Subsurface(medium) = scene.materials[0].surface else {
+        panic!("{:?}", scene.materials[0].surface)
+    };
+    assert!((medium.roughness - 0.53).abs() < 1e-6, "{}", medium.roughness);
     std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
 }

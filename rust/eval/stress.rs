@@ -229,6 +229,7 @@ impl Cell {
                 name: self.shape.name().into(),
                 mesh,
                 material: 0,
+                attributes: Default::default(),
             }],
             materials: vec![Material {
                 name: self.label.clone(),
@@ -238,10 +239,13 @@ impl Cell {
                     albedo: [self.albedo; 3],
                     g: self.g,
                     eta: self.eta,
+                    roughness: 0.0,
                 }),
+                textures: Default::default(),
             }],
             environment: Some(Environment::Constant(Vec3::splat(ENVIRONMENT))),
             punctual_lights: Vec::new(),
+            images: Vec::new(),
         })
     }
 

@@ -6,7 +6,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use glam::{Mat4, Vec3};
+use glam::{Mat4, Vec2, Vec3, Vec4};
 use gltf::accessor::{DataType, Dimensions};
 
 use super::mesh::TriangleMesh;
@@ -287,6 +287,13 @@ pub struct WorldTriangles {
     /// Per position; zero where the file has no normals (computed later).
     pub normals: Vec<Vec3>,
     pub indices: Vec<[u32; 3]>,
+    /// Per position, each TEXCOORD_n set the file has, in order of n.
+    pub texcoords: Vec<Vec<Vec2>>,
+    /// Per position, COLOR_0 as linear RGBA, where the file has it.
+    pub colors: Option<Vec<Vec4>>,
+    /// Per position, TANGENT (xyz in world space, w the bitangent's sign),
+    /// where the file has it.
+    pub tangents: Option<Vec<Vec4>>,
 }
 
 /// Reads a triangle primitive under `world_from_node`: normals by the inverse
@@ -321,6 +328,31 @@ pub fn world_triangles(
         let unsigned = [DataType::U8, DataType::U16, DataType::U32].map(|t| (t, Dimensions::Scalar));
         check_accessor(path, &at("indices"), &indices, buffers, &unsigned)?;
     }
+    // glTF's texture coordinates and colours: float or normalised integers.
+    let sets = (0..)
+        .take_while(|&n| primitive.get(&gltf::Semantic::TexCoords(n)).is_some())
+        .count() as u32;
+    for n in 0..sets {
+        let accessor = primitive.get(&gltf::Semantic::TexCoords(n)).expect("counted above");
+        let kinds = [DataType::F32, DataType::U8, DataType::U16].map(|t| (t, Dimensions::Vec2));
+        check_accessor(path, &at(&format!("TEXCOORD_{n}")), &accessor, buffers, &kinds)?;
+    }
+    if let Some(tangent) = primitive.get(&gltf::Semantic::Tangents) {
+        check_accessor(
+            path,
+            &at("TANGENT"),
+            &tangent,
+            buffers,
+            &[(DataType::F32, Dimensions::Vec4)],
+        )?;
+    }
+    if let Some(color) = primitive.get(&gltf::Semantic::Colors(0)) {
+        let kinds = [DataType::F32, DataType::U8, DataType::U16]
+            .into_iter()
+            .flat_map(|t| [(t, Dimensions::Vec3), (t, Dimensions::Vec4)])
+            .collect::<Vec<_>>();
+        check_accessor(path, &at("COLOR_0"), &color, buffers, &kinds)?;
+    }
     let reader = primitive.reader(|b| Some(&buffers[b.index()]));
     let Some(p) = reader.read_positions() else {
         return Err(Error::file(path, at("POSITION could not be read")));
@@ -341,6 +373,41 @@ pub fn world_triangles(
             format!("{mesh_name}: index count is not a multiple of 3"),
         ));
     }
+    let texcoords: Vec<Vec<Vec2>> = (0..sets)
+        .map(|n| match reader.read_tex_coords(n) {
+            Some(t) => Ok(t.into_f32().map(Vec2::from).collect()),
+            None => Err(Error::file(path, at(&format!("TEXCOORD_{n} could not be read")))),
+        })
+        .collect::<Result<_>>()?;
+    let colors: Option<Vec<Vec4>> = reader
+        .read_colors(0)
+        .map(|c| c.into_rgba_f32().map(Vec4::from).collect());
+    // A mirroring transform flips the bitangent w n x t with the normal.
+    let mirrored = world_from_node.determinant() < 0.0;
+    let tangents: Option<Vec<Vec4>> = reader.read_tangents().map(|t| {
+        t.map(|[x, y, z, w]| {
+            let t = world_from_node.transform_vector3(Vec3::new(x, y, z));
+            t.extend(if mirrored { -w } else { w })
+        })
+        .collect()
+    });
+    let counts = texcoords
+        .iter()
+        .map(Vec::len)
+        .chain(colors.as_ref().map(Vec::len))
+        .chain(tangents.as_ref().map(Vec::len));
+    if let Some(count) = counts.into_iter().find(|&c| c != positions.len()) {
+        return Err(Error::file(
+            path,
+            format!(
+                "{mesh_name}: a vertex attribute has {count} elements for {} positions",
+                positions.len()
+            ),
+        ));
+    }
+    if let Some(c) = colors.iter().flatten().find(|c| !c.is_finite()) {
+        return Err(Error::file(path, format!("{mesh_name}: COLOR_0 holds {c}")));
+    }
     let flip = world_from_node.determinant() < 0.0;
     let indices = local
         .chunks_exact(3)
@@ -350,6 +417,9 @@ pub fn world_triangles(
         positions,
         normals,
         indices,
+        texcoords,
+        colors,
+        tangents,
     })
 }
 

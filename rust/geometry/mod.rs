@@ -1,5 +1,5 @@
 //! Geometry: the triangle mesh, its loaders, BVH queries, distance bounds,
-//! area sampling and procedural closed shapes.
+//! area sampling, procedural closed shapes and tangent frames.
 
 pub mod bvh;
 pub mod clearance;
@@ -7,6 +7,7 @@ pub mod load;
 pub mod mesh;
 pub mod procedural;
 pub mod sampling;
+pub mod tangents;
 
 pub use bvh::{Bvh, Hit};
 pub use clearance::Clearance;

@@ -2,8 +2,10 @@
 //! hierarchy in world space, one [`Object`] per triangle primitive instance.
 //!
 //! Materials, one per glTF material (primitives without one get a grey diffuse
-//! of albedo 0.8); textures and rough boundaries are left out, each with a
-//! warning that names what:
+//! of albedo 0.8). A material's `baseColorTexture` (sRGB) and `COLOR_0`
+//! scale its base colour ([`super::gltf_texture`]), or an SSS material's
+//! multiple-scattering colour at each entry (not glass's); other textures
+//! are left out, with a warning that names each:
 //!
 //! * emission = `emissiveFactor` x `KHR_materials_emissive_strength` (default 1).
 //! * **Subsurface** when the material has `KHR_materials_volume_scatter` (read
@@ -18,10 +20,11 @@
 //!   `KHR_materials_ior` (default 1.5). Material `extras`
 //!   `{"sigma_t": [r, g, b] or x, "albedo": [r, g, b] or x, "g": x, "eta": x}`
 //!   override any of these. The ranges are those of [`WalkMedium::new`].
+//!   `roughnessFactor` > 0 makes the boundary a rough (GGX) dielectric.
 //! * else **Dielectric** when `KHR_materials_transmission` has a factor > 0
 //!   (eta = ior, default 1.5), absorbing inside by Beer-Lambert where
 //!   `KHR_materials_volume` gives an attenuation: -ln(attenuationColor) /
-//!   attenuationDistance per unit length.
+//!   attenuationDistance per unit length; rough by `roughnessFactor`.
 //! * else the **metallic-roughness** BRDF of `baseColorFactor` (rgb),
 //!   `metallicFactor` and `roughnessFactor`, its dielectric layer set by the
 //!   ior and `KHR_materials_specular` (`specularFactor`,
@@ -46,15 +49,22 @@
 
 use std::path::{Path, PathBuf};
 
-use glam::{Affine3A, Mat4, Vec3};
+use glam::{Affine3A, Mat4, Vec2, Vec3, Vec4};
 use serde::Deserialize;
 use serde_json::Value;
 
+use super::gltf_texture::Images;
 use super::metallic_roughness::MetallicRoughness;
-use super::scene::{Camera, Environment, Material, Object, PunctualLight, Scene, SubsurfaceMedium, Surface};
+use super::scene::{
+    Camera, Environment, Material, MaterialTextures, Object, PunctualLight, Scene, SubsurfaceMedium, Surface,
+    VertexAttributes,
+};
+use super::texture::Encoding;
 use crate::error::{Error, Result};
 use crate::geometry::load::{default_scene, import_gltf, world_nodes, world_triangles};
+use crate::geometry::tangents::mikktspace;
 use crate::geometry::TriangleMesh;
+use crate::medium::albedo_from_multiscatter;
 use crate::volpath::WalkMedium;
 
 /// What [`load`] tolerates and overrides.
@@ -99,9 +109,10 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
     let (document, buffers) = import_gltf(path)?;
     let scene = default_scene(path, &document)?;
     let nodes = world_nodes(path, &scene)?;
+    let mut images = Images::new(path, &document, &buffers);
     let mut materials = document
         .materials()
-        .map(|m| material(path, &m))
+        .map(|m| material(path, &m, &mut images))
         .collect::<Result<Vec<_>>>()?;
     let mut default_material = None;
     let mut objects = Vec::new();
@@ -117,12 +128,14 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
                         surface: Surface::Diffuse {
                             albedo: Vec3::splat(DEFAULT_ALBEDO),
                         },
+                        textures: Default::default(),
                     });
                     materials.len() - 1
                 }),
             };
             let name = object_name(node, &mesh, primitive.index());
             let t = world_triangles(path, &mesh, &primitive, &buffers, *world_from_node)?;
+            let mut attributes = vertex_attributes(path, &name, &materials[material], t.texcoords, t.colors)?;
             let mesh = TriangleMesh::new(name.clone(), t.positions, t.indices, Some(t.normals))
                 .map_err(|e| Error::file(path, e.to_string()))?;
             if mesh.dropped_degenerate > 0 {
@@ -136,7 +149,20 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
                 Surface::Subsurface(_) => closed_outward(path, mesh, &materials[material].name, options)?,
                 _ => mesh,
             };
-            objects.push(Object { name, mesh, material });
+            // After every change to the faces: the frames are per corner.
+            if let Some((normal, _)) = materials[material].textures.normal {
+                attributes.tangents = Some(match t.tangents {
+                    Some(tangents) => mesh.indices.iter().flatten().map(|&i| tangents[i as usize]).collect(),
+                    None => mikktspace(&mesh, &attributes.texcoords[normal.texcoord])
+                        .map_err(|e| Error::file(path, format!("mesh '{name}': tangents: {e}")))?,
+                });
+            }
+            objects.push(Object {
+                name,
+                mesh,
+                material,
+                attributes,
+            });
         }
     }
     let camera = camera(path, &nodes, &objects, options.camera)?;
@@ -168,6 +194,50 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
         materials,
         environment,
         punctual_lights,
+        images: images.decoded,
+    })
+}
+
+/// What a primitive's material reads of its texture coordinates and colours:
+/// the set its base colour texture names (which must exist), and COLOR_0 on
+/// every surface but glass.
+fn vertex_attributes(
+    path: &Path,
+    object: &str,
+    material: &Material,
+    texcoords: Vec<Vec<Vec2>>,
+    colors: Option<Vec<Vec4>>,
+) -> Result<VertexAttributes> {
+    let has_base_color = !matches!(material.surface, Surface::Dielectric { .. });
+    for (name, texture) in material.textures.iter() {
+        if texture.texcoord >= texcoords.len() {
+            return Err(Error::file(
+                path,
+                format!(
+                    "mesh '{object}': material '{}' reads TEXCOORD_{} for its {name}, \
+                     which the primitive lacks (texture coordinate sets: {})",
+                    material.name,
+                    texture.texcoord,
+                    texcoords.len()
+                ),
+            ));
+        }
+    }
+    if colors.is_some() && !has_base_color {
+        log::warn!(
+            "{}: mesh '{object}': COLOR_0 is ignored: material '{}' is glass",
+            path.display(),
+            material.name
+        );
+    }
+    Ok(VertexAttributes {
+        texcoords: if material.textures.iter().next().is_some() {
+            texcoords
+        } else {
+            Vec::new()
+        },
+        colors: colors.filter(|_| has_base_color),
+        tangents: None,
     })
 }
 
@@ -230,26 +300,22 @@ impl Default for VolumeScatter {
     }
 }
 
-fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
+fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Material> {
     let name = m
         .name()
         .map_or_else(|| format!("material{}", m.index().unwrap_or(0)), str::to_owned);
     let fail = |message: String| Error::file(path, format!("material '{name}': {message}"));
     let pbr = m.pbr_metallic_roughness();
-    let textures = ignored_textures(m);
-    if !textures.is_empty() {
-        log::warn!(
-            "{}: material '{name}': textures are ignored (factors only): {}",
-            path.display(),
-            textures.join(", ")
-        );
-    }
     let emission = Vec3::from(m.emissive_factor()) * m.emissive_strength().unwrap_or(1.0);
     if !(emission.is_finite() && emission.min_element() >= 0.0) {
         return Err(fail(format!("emission {emission} must be finite and >= 0")));
     }
     let ior = m.ior().unwrap_or(DEFAULT_IOR);
-    let surface = if let Some(medium) = subsurface(m, ior, &fail)? {
+    let roughness = pbr.roughness_factor();
+    if !(0.0..=1.0).contains(&roughness) {
+        return Err(fail(format!("roughnessFactor {roughness} must lie in [0, 1]")));
+    }
+    let surface = if let Some(medium) = subsurface(m, ior, roughness, &fail)? {
         Surface::Subsurface(medium)
     } else if m.transmission().is_some_and(|t| t.transmission_factor() > 0.0) {
         if !(ior.is_finite() && ior > 0.0) {
@@ -258,6 +324,7 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
         Surface::Dielectric {
             eta: ior,
             absorption: absorption(m, &fail)?,
+            roughness,
         }
     } else {
         let brdf = metallic_roughness(m, ior, &fail)?;
@@ -269,17 +336,53 @@ fn material(path: &Path, m: &gltf::Material) -> Result<Material> {
             Surface::Glossy(Box::new(brdf))
         }
     };
-    let roughness = pbr.roughness_factor();
-    if matches!(surface, Surface::Subsurface(_) | Surface::Dielectric { .. }) && roughness > 0.0 {
+    let mut read = |info: Option<gltf::texture::Info>, encoding, what: &str, applies: bool| match info {
+        Some(info) if applies => images
+            .texture(&info, encoding, &format!("material '{name}': {what}"))
+            .map(Some),
+        _ => Ok(None),
+    };
+    let textures = MaterialTextures {
+        base_color: read(
+            pbr.base_color_texture(),
+            Encoding::Srgb,
+            "baseColorTexture",
+            !matches!(surface, Surface::Dielectric { .. }),
+        )?,
+        metallic_roughness: read(
+            pbr.metallic_roughness_texture(),
+            Encoding::Linear,
+            "metallicRoughnessTexture",
+            matches!(surface, Surface::Glossy(_)),
+        )?,
+        normal: match m.normal_texture() {
+            Some(normal) if matches!(surface, Surface::Diffuse { .. } | Surface::Glossy(_)) => {
+                let what = format!("material '{name}': normalTexture");
+                Some((
+                    images.texture_at(&normal.texture(), normal.tex_coord(), None, Encoding::Linear, &what)?,
+                    normal.scale(),
+                ))
+            }
+            _ => None,
+        },
+    };
+    let read: Vec<&str> = textures.iter().map(|(name, _)| name).collect();
+    let ignored: Vec<String> = ignored_textures(m)
+        .into_iter()
+        .filter(|t| !read.contains(&t.as_str()))
+        .collect();
+    if !ignored.is_empty() {
         log::warn!(
-            "{}: material '{name}': roughnessFactor {roughness} is not modelled: a smooth boundary",
-            path.display()
+            "{}: material '{name}': textures are ignored (factors only): {}",
+            path.display(),
+            ignored.join(", ")
         );
     }
     Ok(Material {
         name,
         emission,
         surface,
+        textures,
     })
 }
 
@@ -314,9 +417,9 @@ fn metallic_roughness(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Err
     Ok(MetallicRoughness::new(base, metallic, roughness, ior, specular, color))
 }
 
-/// The textures a material names, none of which the renderer reads: the core
-/// ones, those of the extensions the gltf crate parses, and every
-/// `...Texture` property of the others, as "extension.property".
+/// The textures a material names: the core ones, those of the extensions the
+/// gltf crate parses, and every `...Texture` property of the others, as
+/// "extension.property".
 fn ignored_textures(m: &gltf::Material) -> Vec<String> {
     let pbr = m.pbr_metallic_roughness();
     let core = [
@@ -362,7 +465,12 @@ fn ignored_textures(m: &gltf::Material) -> Vec<String> {
 
 /// The medium, when the material asks for one (see the module doc), validated
 /// per channel by [`WalkMedium::new`].
-fn subsurface(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Error) -> Result<Option<SubsurfaceMedium>> {
+fn subsurface(
+    m: &gltf::Material,
+    ior: f32,
+    roughness: f32,
+    fail: &dyn Fn(String) -> Error,
+) -> Result<Option<SubsurfaceMedium>> {
     let extras: MediumExtras = match m.extras() {
         Some(raw) => match serde_json::from_str::<Value>(raw.get()) {
             Ok(value @ Value::Object(_)) => serde_json::from_value(value).map_err(|e| fail(format!("extras: {e}")))?,
@@ -405,6 +513,7 @@ fn subsurface(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Error) -> R
         albedo,
         g,
         eta,
+        roughness: f64::from(roughness),
     }))
 }
 
@@ -444,13 +553,6 @@ fn absorption(m: &gltf::Material, fail: &dyn Fn(String) -> Error) -> Result<Vec3
         )));
     }
     Ok(-color.map(f32::ln) / distance)
-}
-
-/// Single-scattering albedo from the multiple-scattering colour (Kulla and
-/// Conty 2017, as in the KHR_materials_volume_scatter draft).
-fn albedo_from_multiscatter(a: f64) -> f64 {
-    let s = 4.09712 + 4.20863 * a - (9.59217 + 41.6808 * a + 17.7126 * a * a).sqrt();
-    (1.0 - s * s).clamp(0.0, 1.0)
 }
 
 /// An SSS boundary must be closed and wound outward: the walk decides inside

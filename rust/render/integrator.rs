@@ -16,7 +16,7 @@
 
 use std::time::{Duration, Instant};
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
@@ -31,7 +31,7 @@ use super::scene::{Scene, Surface};
 use super::sss::{Exit, Method, Query, SssStats, Subsurface, TRAINING_SIGMAS};
 use crate::error::Result;
 use crate::inference::{self, BackendChoice, BssrdfModel, ModelFiles, ModelSource};
-use crate::volpath::fresnel::{fresnel_dielectric, reflect, refract};
+use crate::volpath::{Crossing, Interface};
 
 /// Paths traced together: bounds the memory of a wavefront (about 200 bytes
 /// per path plus the model's buffers) while keeping batches large.
@@ -383,36 +383,50 @@ impl Tracer<'_> {
         let geometric = if front { hit.normal } else { -hit.normal };
         match &material.surface {
             Surface::Diffuse { albedo } => {
-                let shading = shading_normal(&hit, geometric);
-                if self.scatter(p, hit.point, geometric, shading, Lobe::Diffuse { albedo: *albedo }) {
+                let albedo = *albedo * self.base_color_tint(&hit);
+                let shading = self.shading_normal(&hit, geometric);
+                if self.scatter(p, hit.point, geometric, shading, Lobe::Diffuse { albedo }) {
                     Step::Continue
                 } else {
                     Step::Done
                 }
             }
             Surface::Glossy(brdf) => {
-                if self.scatter(
-                    p,
-                    hit.point,
-                    geometric,
-                    shading_normal(&hit, geometric),
-                    Lobe::Glossy(brdf),
-                ) {
+                let tint = self.base_color_tint(&hit);
+                let scales = material.textures.metallic_roughness.map_or(Vec4::ONE, |t| {
+                    self.scene.lookup(hit.object, &t, hit.face, hit.barycentric)
+                });
+                let textured;
+                let brdf = if tint == Vec3::ONE && scales == Vec4::ONE {
+                    brdf
+                } else {
+                    textured = brdf.textured(tint, scales.z, scales.y);
+                    &textured
+                };
+                let shading = self.shading_normal(&hit, geometric);
+                if self.scatter(p, hit.point, geometric, shading, Lobe::Glossy(brdf)) {
                     Step::Continue
                 } else {
                     Step::Done
                 }
             }
-            Surface::Dielectric { eta, absorption } => {
+            Surface::Dielectric {
+                eta,
+                absorption,
+                roughness,
+            } => {
                 let eta = f64::from(if front { 1.0 / eta } else { *eta });
-                let (d, n) = (p.direction.as_dvec3(), geometric.as_dvec3());
-                let reflectance = fresnel_dielectric(-d.dot(n), eta);
-                let out = match refract(d, n, eta) {
-                    Some(t) if f64::from(p.sampler.get1d()) >= reflectance => {
+                let interface = Interface::from_roughness(f64::from(*roughness));
+                let sampler = &mut p.sampler;
+                let out = match interface.sample(p.direction.as_dvec3(), geometric.as_dvec3(), eta, || {
+                    f64::from(sampler.get1d())
+                }) {
+                    Crossing::Reflected(d) => d,
+                    Crossing::Refracted(d) => {
                         p.inside = if front { *absorption } else { Vec3::ZERO };
-                        t
+                        d
                     }
-                    _ => reflect(d, n),
+                    Crossing::Lost => return Step::Done,
                 };
                 self.continue_specular(p, hit.point, hit.normal, out.as_vec3());
                 Step::Continue
@@ -423,11 +437,12 @@ impl Tracer<'_> {
                 if !front {
                     return Step::Done;
                 }
-                let (d, n) = (p.direction.as_dvec3(), hit.normal.as_dvec3());
-                let eta = 1.0 / medium.eta;
-                let reflected = f64::from(p.sampler.get1d()) < fresnel_dielectric(-d.dot(n), eta);
-                match refract(d, n, eta) {
-                    Some(t) if !reflected => Step::Subsurface(Entry {
+                let interface = Interface::from_roughness(medium.roughness);
+                let sampler = &mut p.sampler;
+                match interface.sample(p.direction.as_dvec3(), hit.normal.as_dvec3(), 1.0 / medium.eta, || {
+                    f64::from(sampler.get1d())
+                }) {
+                    Crossing::Refracted(t) => Step::Subsurface(Entry {
                         object: hit.object,
                         face: hit.face,
                         barycentric: hit.barycentric,
@@ -435,13 +450,33 @@ impl Tracer<'_> {
                         normal: hit.normal,
                         direction: t.as_vec3(),
                     }),
-                    _ => {
-                        self.continue_specular(p, hit.point, hit.normal, reflect(d, n).as_vec3());
+                    Crossing::Reflected(r) => {
+                        self.continue_specular(p, hit.point, hit.normal, r.as_vec3());
                         Step::Continue
                     }
+                    Crossing::Lost => Step::Done,
                 }
             }
         }
+    }
+
+    /// The interpolated normal, bent by the material's normal texture, turned
+    /// to the side of `geometric` that the path is on.
+    fn shading_normal(&self, hit: &SurfaceHit, geometric: Vec3) -> Vec3 {
+        let side = if hit.shading_normal.dot(geometric) >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        let bent = self
+            .scene
+            .bent_normal(hit.object, hit.face, hit.barycentric, hit.shading_normal);
+        bent * side
+    }
+
+    /// The base colour's texture and vertex colours at `hit`.
+    fn base_color_tint(&self, hit: &SurfaceHit) -> Vec3 {
+        self.scene.base_color_tint(hit.object, hit.face, hit.barycentric)
     }
 
     fn continue_specular(&self, p: &mut Path, point: Vec3, normal: Vec3, direction: Vec3) {
@@ -495,6 +530,11 @@ impl Tracer<'_> {
             .subsurface
             .object(entry.object)
             .expect("SSS entries are SSS objects");
+        let tint = if object.is_textured() {
+            self.scene.base_color_tint(entry.object, entry.face, entry.barycentric)
+        } else {
+            Vec3::ONE
+        };
         let query = |sampler: &mut PixelSampler, channel: usize| Query {
             object: entry.object,
             face: entry.face,
@@ -503,6 +543,7 @@ impl Tracer<'_> {
             normal: entry.normal,
             direction: entry.direction,
             channel,
+            albedo: object.albedo(channel, tint),
             rng: sampler.stream(),
         };
         let first = !path.met_subsurface;
@@ -544,7 +585,7 @@ impl Tracer<'_> {
             Exit::Lost => false,
             Exit::Diffuse { point, normal, weight } => {
                 p.throughput *= weight;
-                let lobe = self.subsurface.object(object).expect("SSS object").lobe;
+                let lobe = &self.subsurface.object(object).expect("SSS object").lobe;
                 self.scatter(p, point, normal, normal, Lobe::Exit(lobe))
             }
             Exit::Directional {
@@ -556,14 +597,5 @@ impl Tracer<'_> {
                 true
             }
         }
-    }
-}
-
-/// The interpolated normal, turned to the side of `geometric` that the path is on.
-fn shading_normal(hit: &SurfaceHit, geometric: Vec3) -> Vec3 {
-    if hit.shading_normal.dot(geometric) >= 0.0 {
-        hit.shading_normal
-    } else {
-        -hit.shading_normal
     }
 }

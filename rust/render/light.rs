@@ -401,14 +401,17 @@ mod tests {
                 name: "quad".into(),
                 mesh: quad,
                 material: 0,
+                attributes: Default::default(),
             }],
             materials: vec![Material {
                 name: "lamp".into(),
                 emission: Vec3::splat(3.0),
                 surface: Surface::Diffuse { albedo: Vec3::ZERO },
+                textures: Default::default(),
             }],
             environment: None,
             punctual_lights: Vec::new(),
+            images: Vec::new(),
         };
         let geometry = SceneGeometry::new(&scene);
         let lights = Lights::new(&scene, &geometry);

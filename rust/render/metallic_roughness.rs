@@ -26,10 +26,10 @@ use std::path::Path;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
-use super::microfacet::{reflect, Ggx};
 use super::sampling::{cosine_hemisphere, cosine_hemisphere_pdf};
 use crate::error::{Error, Result};
 use crate::io::write_atomically;
+use crate::volpath::microfacet::{reflect, Ggx};
 
 /// Nodes of the albedo table in sqrt(cos theta_o) and in roughness.
 const MU_NODES: usize = 64;
@@ -46,6 +46,9 @@ pub struct AlbedoTable {
     e1: Vec<[f32; MU_NODES]>,
     /// S[roughness][mu]: the albedo weighted by (1 - wo.wm)^5.
     s: Vec<[f32; MU_NODES]>,
+    /// Per roughness, the cosine-weighted hemispherical means of the four
+    /// terms of the compensated layer albedo ([`MetallicRoughness::mean_layer_albedo`]).
+    moments: Vec<[f32; 4]>,
 }
 
 /// cos theta_o of the table's node `i`: nodes are uniform in sqrt(mu), dense
@@ -87,10 +90,34 @@ impl AlbedoTable {
                 .map(|j| std::array::from_fn(|i| value(offset + j * MU_NODES + i)))
                 .collect()
         };
-        AlbedoTable {
-            e1: rows(0),
-            s: rows(ROUGHNESS_NODES * MU_NODES),
-        }
+        AlbedoTable::with_moments(rows(0), rows(ROUGHNESS_NODES * MU_NODES))
+    }
+
+    /// The compensated albedo of a lobe with Schlick's (F0, F90) is
+    /// (F0 (E1 - S) + F90 S)(1 + F0 (1 - E1) / E1), a polynomial in F0 and
+    /// F90 whose four terms' means over the hemisphere (weight 2 mu, midpoint
+    /// rule on 512 cosines of the interpolated rows) are tabulated here, so
+    /// that any layer's mean albedo costs four products.
+    fn with_moments(e1: Vec<[f32; MU_NODES]>, s: Vec<[f32; MU_NODES]>) -> AlbedoTable {
+        let n = 512;
+        let moments = e1
+            .iter()
+            .zip(&s)
+            .map(|(e1, s)| {
+                let mut m = [0.0f64; 4];
+                for i in 0..n {
+                    let mu = (i as f32 + 0.5) / n as f32;
+                    let (e, s) = (lerp_row(e1, mu), lerp_row(s, mu));
+                    let loss = (1.0 - e) / e.max(1e-4);
+                    let w = f64::from(2.0 * mu / n as f32);
+                    for (k, term) in [e - s, s, (e - s) * loss, s * loss].into_iter().enumerate() {
+                        m[k] += w * f64::from(term);
+                    }
+                }
+                m.map(|x| x as f32)
+            })
+            .collect();
+        AlbedoTable { e1, s, moments }
     }
 
     fn to_bytes(&self) -> Vec<u8> {
@@ -140,7 +167,7 @@ impl AlbedoTable {
             })
             .collect();
         let (e1, s) = rows.into_iter().unzip();
-        AlbedoTable { e1, s }
+        AlbedoTable::with_moments(e1, s)
     }
 
     /// Writes the table where the renderer's build reads it, atomically.
@@ -150,13 +177,14 @@ impl AlbedoTable {
         })
     }
 
-    /// The rows at `roughness`, interpolated between the two nearest.
-    fn rows(&self, roughness: f32) -> ([f32; MU_NODES], [f32; MU_NODES]) {
+    /// The rows and moments at `roughness`, interpolated between the two nearest.
+    fn rows(&self, roughness: f32) -> ([f32; MU_NODES], [f32; MU_NODES], [f32; 4]) {
         let t = roughness.clamp(0.0, 1.0) * (ROUGHNESS_NODES - 1) as f32;
         let j = (t as usize).min(ROUGHNESS_NODES - 2);
         let f = t - j as f32;
         let mix = |table: &[[f32; MU_NODES]]| std::array::from_fn(|i| table[j][i] * (1.0 - f) + table[j + 1][i] * f);
-        (mix(&self.e1), mix(&self.s))
+        let moments = std::array::from_fn(|k| self.moments[j][k] * (1.0 - f) + self.moments[j + 1][k] * f);
+        (mix(&self.e1), mix(&self.s), moments)
     }
 }
 
@@ -168,6 +196,8 @@ const TABLE_GRID: usize = 256;
 pub struct MetallicRoughness {
     base_color: Vec3,
     metallic: f32,
+    /// glTF's perceptual roughness.
+    roughness: f32,
     ggx: Ggx,
     /// Schlick's F0 and F90 of the dielectric layer.
     f0: Vec3,
@@ -194,33 +224,51 @@ impl MetallicRoughness {
     pub fn new(base_color: Vec3, metallic: f32, roughness: f32, ior: f32, specular: f32, specular_color: Vec3) -> Self {
         let r0 = ((ior - 1.0) / (ior + 1.0)).powi(2);
         let f0 = (r0 * specular_color).min(Vec3::ONE) * specular;
-        let f90 = specular;
-        let (e1, s) = if metallic > 0.0 || f0 != Vec3::ZERO || f90 > 0.0 {
+        Self::with_layer(base_color, metallic, roughness, f0, specular)
+    }
+
+    /// The BRDF of these factors over a dielectric layer of Schlick's (F0, F90).
+    fn with_layer(base_color: Vec3, metallic: f32, roughness: f32, f0: Vec3, f90: f32) -> Self {
+        let (e1, s, moments) = if metallic > 0.0 || f0 != Vec3::ZERO || f90 > 0.0 {
             AlbedoTable::get().rows(roughness)
         } else {
-            ([1.0; MU_NODES], [0.0; MU_NODES])
+            ([1.0; MU_NODES], [0.0; MU_NODES], [0.0; 4])
         };
-        let mut material = MetallicRoughness {
+        let [m1, m2, m3, m4] = moments;
+        // The mean compensated layer albedo: the same function the base is
+        // weighted by, so the two shares add up to one.
+        let mean = f0 * m1 + Vec3::splat(f90 * m2) + f0 * f0 * m3 + f0 * (f90 * m4);
+        MetallicRoughness {
             base_color,
             metallic,
+            roughness,
             ggx: Ggx::from_roughness(roughness),
             f0,
             f90,
             e1,
             s,
-            base_share: Vec3::ONE,
-        };
-        // Midpoint rule on the interpolated albedo: the same function the base
-        // is weighted by, so the two shares add up to one.
-        let n = 512;
-        let mean: Vec3 = (0..n)
-            .map(|i| {
-                let mu = (i as f32 + 0.5) / n as f32;
-                material.layer_albedo(mu) * (2.0 * mu / n as f32)
-            })
-            .sum();
-        material.base_share = Vec3::ONE - mean;
-        material
+            base_share: Vec3::ONE - mean,
+        }
+    }
+
+    /// The material where its textures give `base_tint` (baseColorTexture
+    /// times vertex colours) and scale metallic and roughness
+    /// (metallicRoughnessTexture's blue and green): as glTF says, each
+    /// multiplies its factor.
+    pub fn textured(&self, base_tint: Vec3, metallic_scale: f32, roughness_scale: f32) -> Self {
+        if metallic_scale == 1.0 && roughness_scale == 1.0 {
+            return MetallicRoughness {
+                base_color: self.base_color * base_tint,
+                ..self.clone()
+            };
+        }
+        Self::with_layer(
+            self.base_color * base_tint,
+            self.metallic * metallic_scale,
+            self.roughness * roughness_scale,
+            self.f0,
+            self.f90,
+        )
     }
 
     /// No specular layer and no metal: exactly a Lambertian of baseColor, which
@@ -377,6 +425,27 @@ mod tests {
         (mean, (var / n as f32).powf(0.5))
     }
 
+    /// Textures scale the factors: the textured BRDF is the BRDF of the
+    /// scaled factors.
+    #[test]
+    fn textured_is_the_brdf_of_scaled_factors() {
+        let m = MetallicRoughness::new(Vec3::new(0.8, 0.5, 0.2), 0.7, 0.9, 1.4, 0.8, Vec3::new(1.0, 0.9, 0.8));
+        let expected = MetallicRoughness::new(
+            Vec3::new(0.4, 0.5, 0.02),
+            0.35,
+            0.27,
+            1.4,
+            0.8,
+            Vec3::new(1.0, 0.9, 0.8),
+        );
+        let textured = m.textured(Vec3::new(0.5, 1.0, 0.1), 0.5, 0.3);
+        assert!((textured.base_color - expected.base_color).abs().max_element() < 1e-6);
+        assert!((textured.metallic - expected.metallic).abs() < 1e-6);
+        assert!((textured.roughness - expected.roughness).abs() < 1e-6);
+        assert!((textured.base_share - expected.base_share).abs().max_element() < 1e-6);
+        assert_eq!(m.textured(Vec3::ONE, 1.0, 1.0), m);
+    }
+
     /// The sample weight is f cos / pdf of the direction it returns.
     #[test]
     fn sampling_agrees_with_evaluation() {
@@ -471,7 +540,7 @@ mod tests {
         for point in reference["points"].as_array().unwrap() {
             let get = |k: &str| point[k].as_f64().unwrap() as f32;
             let (roughness, cos) = (get("roughness"), get("cos_theta_o"));
-            let (e1, s) = AlbedoTable::get().rows(roughness);
+            let (e1, s, _) = AlbedoTable::get().rows(roughness);
             let (e1, s) = (lerp_row(&e1, cos), lerp_row(&s, cos));
             let relative = (e1 / get("e1") - 1.0).abs();
             // Within 1.2 degrees of the horizon the albedo falls steeply with

@@ -2,8 +2,8 @@
 //! estimation and MIS, and the learned BSSRDF next to its references.
 //!
 //! [`scene`] is what is drawn and [`gltf_scene`] reads it; [`accel`],
-//! [`camera`], [`light`] and [`bsdf`] (with [`metallic_roughness`] on
-//! [`microfacet`]) are the pieces of light transport,
+//! [`camera`], [`light`] and [`bsdf`] (with [`metallic_roughness`] and
+//! [`texture`]) are the pieces of light transport,
 //! [`sampler`] feeds them their random numbers;
 //! [`sss`] resolves subsurface scattering by one of five methods, [`auto`]
 //! choosing between two of them per query; the
@@ -15,14 +15,15 @@ pub mod bsdf;
 pub mod camera;
 pub mod film;
 pub mod gltf_scene;
+pub mod gltf_texture;
 pub mod integrator;
 pub mod light;
 pub mod metallic_roughness;
-pub mod microfacet;
 pub mod sampler;
 pub mod sampling;
 pub mod scene;
 pub mod sss;
+pub mod texture;
 
 pub use integrator::{RenderOptions, RenderStats, Renderer};
 pub use sss::Method;

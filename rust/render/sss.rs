@@ -12,14 +12,21 @@
 //!   `sss trace`); the path leaves along the walk's own refracted direction.
 //! - `volpath-diffuse` (PT [diffuse]): the same walk, with the exit direction
 //!   replaced by the Fresnel-weighted diffuse lobe S_d.
+//!
+//! A rough boundary (glTF roughnessFactor > 0) is the same GGX interface for
+//! all of them: at the entry (the integrator), at every internal reflection of
+//! a walk, and in the exit lobe S_d, whose shape becomes the rough interface's
+//! transmittance.
 //! - `volpath-poly` (PT [poly]): the walk inside the local polynomial, the
 //!   model's own training target, then the same projection as `learned`.
 //!
 //! Every query is resolved in one batch per bounce of the wavefront, so the
 //! model runs on large batches and the walks spread over all threads.
 
+use std::collections::HashMap;
 use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
 use glam::{DMat3, DVec3, Vec3};
@@ -37,9 +44,9 @@ use crate::error::{Error, Result};
 use crate::geometry::{Bvh, Clearance, TriangleMesh};
 use crate::inference::ask::{self, Ask};
 use crate::inference::BssrdfModel;
-use crate::medium::Medium;
+use crate::medium::{albedo_from_multiscatter, effective_albedo, multiscatter_from_albedo, reduced_albedo, Medium};
 use crate::volpath::walk::{WalkMedium, MAX_BOUNCES};
-use crate::volpath::{trace_path, MeshBoundary, PathOutcome, PolyBoundary};
+use crate::volpath::{trace_path, Interface, MeshBoundary, PathOutcome, PolyBoundary};
 
 /// How subsurface transport is computed for every SSS material of a render.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -101,6 +108,11 @@ pub(super) const ETA_RANGE: (f64, f64) = (1.0, 1.5);
 /// shapes at the trained scales stay inside.
 pub const TRAINING_SIGMAS: f64 = 8.0;
 
+/// Ratio between neighbouring kernel sizes under a textured albedo: each
+/// query's sigma_n is rounded to the nearest step, within 4.5%, and the fits
+/// are shared per step.
+const KERNEL_LADDER: f64 = 1.09;
+
 /// Free-flight attempts of the polynomial walk before a query counts as
 /// lost: like the model, PT [poly] is conditioned on scattering at least once.
 const POLY_ATTEMPTS: usize = 16;
@@ -113,8 +125,16 @@ struct Channel {
     sigma_n: f64,
     /// The material features of the model: alpha_eff', g, 2 (eta - 1.25), clamped.
     material_features: [f32; 3],
+    /// The multiple-scattering colour of the channel's albedo, which a
+    /// texture scales at each entry.
+    multiscatter: f64,
     /// Descriptors fitted at the entries (the descriptor methods only).
-    descriptors: Option<EntryFits>,
+    descriptors: Option<Arc<EntryFits>>,
+    /// Under a textured albedo, the fits at the other kernel sizes, by their
+    /// step on the ladder of [`KERNEL_LADDER`], made when a query needs them.
+    textured_fits: RwLock<HashMap<i32, Arc<EntryFits>>>,
+    /// Seed of the fits' point clouds.
+    fit_seed: u64,
     /// What `auto` decided for the channel's medium (`auto` only).
     choice: Option<ChannelChoice>,
 }
@@ -131,6 +151,8 @@ pub struct SssObject {
     /// Distance bounds that let walks skip the BVH, for methods that walk the mesh.
     clearance: Option<Clearance>,
     channels: Vec<Channel>,
+    /// Whether a texture or vertex colours vary the albedo over the surface.
+    textured: bool,
     pub lobe: ExitLobe,
     /// Farthest a projection ray looks: the object's bounding-box diagonal.
     projection_range: f32,
@@ -140,6 +162,22 @@ impl SssObject {
     /// Channels the medium is traced in: 1 for monochrome media, else 3 (RGB).
     pub fn channels(&self) -> usize {
         self.channels.len()
+    }
+
+    pub fn is_textured(&self) -> bool {
+        self.textured
+    }
+
+    /// The single-scattering albedo of `channel` where the base colour's
+    /// texture and vertex colours are `tint`: the channel's multiple-scattering
+    /// colour scaled by the tint, mapped back to an albedo. A textured object
+    /// has three channels, one per RGB component.
+    pub fn albedo(&self, channel: usize, tint: Vec3) -> f64 {
+        let c = &self.channels[channel];
+        if !self.textured || tint == Vec3::ONE {
+            return c.walk.albedo;
+        }
+        albedo_from_multiscatter((c.multiscatter * f64::from(tint[channel])).clamp(0.0, 1.0))
     }
 
     /// How far the query's refracted ray runs inside the object (scene units);
@@ -256,6 +294,8 @@ pub struct Query {
     pub direction: Vec3,
     /// Index into the object's channels.
     pub channel: usize,
+    /// The channel's single-scattering albedo at the entry ([`SssObject::albedo`]).
+    pub albedo: f64,
     /// The query's own random stream.
     pub rng: Pcg64Mcg,
 }
@@ -295,7 +335,8 @@ impl Subsurface {
                 continue;
             };
             let context = |e: Error| Error::file(&scene.source, format!("material '{}': {e}", material.name));
-            let count = if medium.is_monochrome() { 1 } else { 3 };
+            let textured = material.textures.base_color.is_some() || object.attributes.colors.is_some();
+            let count = if medium.is_monochrome() && !textured { 1 } else { 3 };
             let clamped_g = medium.g.clamp(G_RANGE.0, G_RANGE.1);
             let clamped_eta = medium.eta.clamp(ETA_RANGE.0, ETA_RANGE.1);
             // Under `auto`, a medium outside the ranges goes to the walk unless
@@ -321,7 +362,9 @@ impl Subsurface {
             let mut channels = Vec::with_capacity(count);
             for c in 0..count {
                 let m = Medium::new(medium.sigma_t[c], medium.albedo[c], medium.g).map_err(context)?;
-                let walk = WalkMedium::new(m.sigma_t, m.albedo, m.g, medium.eta).map_err(context)?;
+                let walk = WalkMedium::new(m.sigma_t, m.albedo, m.g, medium.eta)
+                    .and_then(|w| w.with_roughness(medium.roughness))
+                    .map_err(context)?;
                 if matches!(method, Method::Volpath | Method::VolpathDiffuse) {
                     MeshBoundary::check_resolves(&object.mesh, m.sigma_t).map_err(context)?;
                 }
@@ -331,15 +374,16 @@ impl Subsurface {
                     Some(choice) => choice.uses_model(),
                     None => method.needs_descriptors(),
                 };
+                let fit_seed = seed ^ c as u64;
                 let descriptors = if fits {
-                    let descriptors = EntryFits::new(&object.mesh, sigma_n, &FitOptions::PAPER, seed ^ c as u64)?;
+                    let descriptors = EntryFits::new(&object.mesh, sigma_n, &FitOptions::PAPER, fit_seed)?;
                     if let Some(warning) = descriptors.stats().extent_warning() {
                         if !fit_warned[object.material] {
                             fit_warned[object.material] = true;
                             log::warn!("material '{}', mesh {}: {warning}", material.name, object.mesh.name);
                         }
                     }
-                    Some(descriptors)
+                    Some(Arc::new(descriptors))
                 } else {
                     None
                 };
@@ -351,7 +395,10 @@ impl Subsurface {
                         clamped_g as f32,
                         (2.0 * (clamped_eta - 1.25)) as f32,
                     ],
+                    multiscatter: multiscatter_from_albedo(m.albedo),
                     descriptors,
+                    textured_fits: RwLock::new(HashMap::new()),
+                    fit_seed,
                     choice,
                 });
             }
@@ -364,7 +411,8 @@ impl Subsurface {
                 clearance: None,
                 mesh: object.mesh.clone(),
                 channels,
-                lobe: ExitLobe::new(medium.eta),
+                textured,
+                lobe: ExitLobe::new(medium.eta, Interface::from_roughness(medium.roughness)),
                 projection_range: (hi - lo).length(),
             }));
         }
@@ -389,7 +437,14 @@ impl Subsurface {
             .iter()
             .flatten()
             .flat_map(|o| &o.channels)
-            .filter_map(|c| c.descriptors.as_ref().map(EntryFits::stats))
+            .flat_map(|c| {
+                let steps = c.textured_fits.read().expect("no panic while holding the lock");
+                c.descriptors
+                    .iter()
+                    .chain(steps.values())
+                    .map(|f| f.stats())
+                    .collect::<Vec<_>>()
+            })
             .collect()
     }
 
@@ -537,17 +592,65 @@ impl Subsurface {
         (object, &object.channels[q.channel])
     }
 
+    /// The medium at the query's entry: the channel's, with the albedo there.
+    fn walk_medium(&self, q: &Query) -> WalkMedium {
+        WalkMedium {
+            albedo: q.albedo,
+            ..self.channel(q).1.walk
+        }
+    }
+
+    /// The query's kernel: its step on the ladder and its sigma_n (scene
+    /// units), the channel's own unless a texture changed the albedo.
+    fn kernel(&self, q: &Query) -> (i32, f64) {
+        let channel = self.channel(q).1;
+        if q.albedo == channel.walk.albedo {
+            return (0, channel.sigma_n);
+        }
+        let m =
+            Medium::new(channel.walk.sigma_t, q.albedo, channel.walk.g).expect("a valid channel, an albedo in [0, 1]");
+        let step = ((m.sigma_n() / channel.sigma_n).ln() / KERNEL_LADDER.ln()).round() as i32;
+        (step, channel.sigma_n * KERNEL_LADDER.powi(step))
+    }
+
+    /// The fits of the query's channel at kernel `step`, made on first use.
+    fn fits(&self, q: &Query, step: i32) -> Result<Arc<EntryFits>> {
+        let (object, channel) = self.channel(q);
+        let base = channel.descriptors.as_ref().expect("descriptor methods fit");
+        if step == 0 {
+            return Ok(base.clone());
+        }
+        if let Some(fits) = channel
+            .textured_fits
+            .read()
+            .expect("no panic while holding the lock")
+            .get(&step)
+        {
+            return Ok(fits.clone());
+        }
+        let sigma_n = channel.sigma_n * KERNEL_LADDER.powi(step);
+        let fits = Arc::new(EntryFits::new(
+            &object.mesh,
+            sigma_n,
+            &FitOptions::PAPER,
+            channel.fit_seed,
+        )?);
+        let mut steps = channel.textured_fits.write().expect("no panic while holding the lock");
+        Ok(steps.entry(step).or_insert(fits).clone())
+    }
+
     /// The descriptor of each query of a descriptor method: its origin, the
     /// entry moved onto the smooth surface of the vertex normals
     /// ([`smooth_point`]), the incident frame there (z along the refracted
     /// direction) and P fitted at the origin, in that frame.
     fn local_polynomials<'q>(&self, queries: impl IntoIterator<Item = &'q Query>) -> Result<Vec<Local>> {
         let queries: Vec<&Query> = queries.into_iter().collect();
-        let mut groups: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+        let mut groups: Vec<((usize, usize, i32), Vec<usize>)> = Vec::new();
         for (i, q) in queries.iter().enumerate() {
-            match groups.iter_mut().find(|(key, _)| *key == (q.object, q.channel)) {
+            let key = (q.object, q.channel, self.kernel(q).0);
+            match groups.iter_mut().find(|(k, _)| *k == key) {
                 Some((_, members)) => members.push(i),
-                None => groups.push(((q.object, q.channel), vec![i])),
+                None => groups.push((key, vec![i])),
             }
         }
         let origins: Vec<DVec3> = queries
@@ -555,9 +658,8 @@ impl Subsurface {
             .map(|&q| smooth_point(&self.channel(q).0.mesh, q.face, q.barycentric))
             .collect();
         let mut world = vec![Cubic([0.0; N_COEFFS]); queries.len()];
-        for (_, members) in groups {
-            let (_, channel) = self.channel(queries[members[0]]);
-            let descriptors = channel.descriptors.as_ref().expect("descriptor methods fit");
+        for ((_, _, step), members) in groups {
+            let descriptors = self.fits(queries[members[0]], step)?;
             let entries: Vec<(DVec3, DVec3)> = members
                 .iter()
                 .map(|&i| (origins[i], queries[i].normal.as_dvec3()))
@@ -580,12 +682,12 @@ impl Subsurface {
     /// The exit point and its normal for `local`, a point in the scaled
     /// incident frame, projected onto the mesh along grad P ([`project_local`]).
     fn exit_on_mesh(&self, q: &Query, descriptor: &Local, local: DVec3) -> Option<(Vec3, Vec3)> {
-        let (object, channel) = self.channel(q);
+        let object = self.channel(q).0;
         let hit = project_local(
             &object.bvh,
             descriptor.origin,
             &descriptor.frame,
-            channel.sigma_n,
+            self.kernel(q).1,
             &descriptor.poly,
             local,
             object.projection_range,
@@ -605,7 +707,10 @@ impl Subsurface {
             .par_iter_mut()
             .zip(locals)
             .map(|(q, Local { poly, .. })| {
-                let material = self.channel(q).1.material_features;
+                let mut material = self.channel(q).1.material_features;
+                if q.albedo != self.channel(q).1.walk.albedo {
+                    material[0] = effective_albedo(reduced_albedo(q.albedo, self.channel(q).1.walk.g)) as f32;
+                }
                 Ask::draw(*poly, material, &mut q.rng)
             })
             .collect();
@@ -662,10 +767,10 @@ impl Subsurface {
             .par_iter_mut()
             .zip(&locals)
             .map(|(q, &Local { poly, .. })| {
-                let (_, channel) = self.channel(q);
+                let walk = self.walk_medium(q);
                 let walk = WalkMedium {
-                    sigma_t: channel.walk.sigma_t * channel.sigma_n,
-                    ..channel.walk
+                    sigma_t: walk.sigma_t * self.kernel(q).1,
+                    ..walk
                 };
                 let boundary = PolyBoundary { poly };
                 for _ in 0..POLY_ATTEMPTS {
@@ -713,7 +818,7 @@ impl Subsurface {
             .par_iter_mut()
             .map(|q| {
                 let object = self.objects[q.object].as_ref().expect("queries name SSS objects");
-                let walk = &object.channels[q.channel].walk;
+                let walk = &self.walk_medium(q);
                 let mut boundary = MeshBoundary::new(&object.mesh, &object.bvh, walk.sigma_t);
                 if let Some(clearance) = &object.clearance {
                     boundary = boundary.with_clearance(clearance);

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::geometry::procedural::Shape;
 use crate::geometry::TriangleMesh;
 use crate::render::scene::SubsurfaceMedium;
-use writer::{MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
+use writer::{MaterialId, MaterialSpec, SceneBuilder, SurfaceSpec, VolumeSpec};
 
 /// Every scene with its file stem, in the order `sss scenes` writes them.
 pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
@@ -27,7 +27,164 @@ pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
         ("soap", soap()?),
         ("taper", taper()?),
         ("matrix", matrix()?),
+        ("gallery-metals", gallery_metals()?),
+        ("gallery-rough", gallery_rough()?),
+        ("gallery-textured", gallery_textured()?),
+        ("gallery-viewer", gallery_viewer()?),
     ])
+}
+
+/// The gallery (docs/gallery.md): glTF's metallic-roughness material, four
+/// spheres from a polished gold to a rough grey metal, with a red plastic
+/// (a dielectric layer over a red base), on the floor under the area light.
+pub fn gallery_metals() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    floor_and_light(&mut scene)?;
+    let spheres = [
+        ("gold", Vec3::new(1.0, 0.77, 0.34), 1.0, 0.15),
+        ("copper", Vec3::new(0.95, 0.64, 0.54), 1.0, 0.5),
+        ("red-plastic", Vec3::new(0.6, 0.05, 0.04), 0.0, 0.3),
+        ("grey-metal", Vec3::splat(0.6), 1.0, 0.9),
+    ];
+    let ball = Shape::Sphere { radius: 0.06 }.mesh(8)?;
+    for (i, (name, color, metallic, roughness)) in spheres.into_iter().enumerate() {
+        let surface = SurfaceSpec::MetallicRoughness {
+            color,
+            metallic,
+            roughness,
+        };
+        let material = scene.material(
+            name,
+            &MaterialSpec {
+                surface,
+                emission: Vec3::ZERO,
+            },
+        );
+        let at = Vec3::new(-0.21 + 0.14 * i as f32, 0.0, 0.0);
+        scene.object(name, &ball, material, on_floor(at, 0.06, 0.0));
+    }
+    scene.environment_constant(Vec3::splat(0.15));
+    overview_camera(&mut scene);
+    Ok(scene)
+}
+
+/// The gallery: one medium behind boundaries of roughness 0, 0.5 and 1.
+pub fn gallery_rough() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    floor_and_light(&mut scene)?;
+    let ball = Shape::Sphere { radius: 0.07 }.mesh(8)?;
+    for (i, roughness) in [0.0, 0.5, 1.0].into_iter().enumerate() {
+        let medium = SubsurfaceMedium {
+            sigma_t: [300.0, 450.0, 700.0],
+            albedo: [0.995, 0.98, 0.95],
+            g: 0.0,
+            eta: 1.4,
+            roughness,
+        };
+        let name = format!("rough-{roughness}");
+        let surface = SurfaceSpec::Medium(medium);
+        let material = scene.material(
+            &name,
+            &MaterialSpec {
+                surface,
+                emission: Vec3::ZERO,
+            },
+        );
+        let at = Vec3::new(-0.18 + 0.18 * i as f32, 0.0, 0.0);
+        scene.object(&name, &ball, material, on_floor(at, 0.07, 0.0));
+    }
+    scene.environment_constant(Vec3::splat(0.08));
+    overview_camera(&mut scene);
+    Ok(scene)
+}
+
+/// The gallery: textures. A checkered floor (baseColorTexture of a
+/// Lambertian) and a block of wax whose albedo follows a striped texture.
+pub fn gallery_textured() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    let floor_material = scene.material("checker", &MaterialSpec::diffuse(Vec3::ONE));
+    let checker = two_tone(8, 8, |x, y| (x + y) % 2 == 0, [200, 190, 170], [60, 70, 90])?;
+    let checker = scene.texture(&checker, "image/png", true, 10497);
+    scene.base_color_texture(floor_material, checker);
+    // The checker repeats every 0.2 units.
+    floor_and_light_with(&mut scene, floor_material, Some(2.5))?;
+    let wax = scene.material(
+        "striped-wax",
+        &MaterialSpec {
+            surface: SurfaceSpec::Medium(SubsurfaceMedium {
+                sigma_t: [400.0, 500.0, 600.0],
+                albedo: [0.995; 3],
+                g: 0.0,
+                eta: 1.4,
+                roughness: 0.0,
+            }),
+            emission: Vec3::ZERO,
+        },
+    );
+    let stripes = two_tone(6, 1, |x, _| x % 2 == 0, [255, 250, 240], [200, 60, 40])?;
+    let stripes = scene.texture(&stripes, "image/png", true, 33071);
+    scene.base_color_texture(wax, stripes);
+    let half_extents = Vec3::new(0.12, 0.05, 0.06);
+    let block = Shape::RoundedBox {
+        half_extents,
+        radius: 0.02,
+    }
+    .mesh(8)?;
+    let uv: Vec<Vec2> = block
+        .positions
+        .iter()
+        .map(|p| Vec2::new(0.5 + p.x / 0.24, 0.5 - p.y / 0.1))
+        .collect();
+    scene.object_with_texcoords(
+        "wax",
+        &block,
+        Some(&uv),
+        wax,
+        on_floor(Vec3::ZERO, half_extents.y, 20.0),
+    );
+    scene.environment_constant(Vec3::splat(0.08));
+    overview_camera(&mut scene);
+    Ok(scene)
+}
+
+/// The gallery: a viewer asset, as glTF sample assets come: no camera and no
+/// light, and the parameters of a public KHR_materials_volume_scatter sample
+/// (attenuation (0.368, 0.486, 0.396) over 0.0169, multiscatter (0.168,
+/// 0.527, 0.591), ior 1.38, roughness 0.53). `render` frames it from +z and
+/// lights it by a white environment, each with a warning.
+pub fn gallery_viewer() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    let jade = scene.material(
+        "sample-volume-scatter",
+        &MaterialSpec {
+            surface: SurfaceSpec::Volume(VolumeSpec {
+                attenuation_color: Vec3::new(0.368, 0.486, 0.396),
+                attenuation_distance: 0.0169,
+                multiscatter_color: Vec3::new(0.168, 0.527, 0.591),
+                scatter_anisotropy: 0.0,
+                ior: 1.38,
+                roughness: 0.53,
+            }),
+            emission: Vec3::ZERO,
+        },
+    );
+    let torus = Shape::Torus {
+        major: 0.07,
+        minor: 0.03,
+    }
+    .mesh(8)?;
+    scene.object("torus", &torus, jade, Affine3A::from_quat(Quat::from_rotation_x(0.5)));
+    Ok(scene)
+}
+
+/// A PNG of `width` x `height` texels, colour `a` where `first(x, y)`, else `b`.
+fn two_tone(width: u32, height: u32, first: impl Fn(u32, u32) -> bool, a: [u8; 3], b: [u8; 3]) -> Result<Vec<u8>> {
+    let image = image::RgbImage::from_fn(width, height, |x, y| image::Rgb(if first(x, y) { a } else { b }));
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    image
+        .write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::Other(format!("encoding a texture: {e}")))?;
+    Ok(bytes.into_inner())
 }
 
 /// Figure 1 of the paper, loosely: three soap bars and a torus of dense,
@@ -94,6 +251,7 @@ pub fn furnace() -> Result<SceneBuilder> {
             albedo: [1.0; 3],
             g: 0.0,
             eta: 1.0,
+            roughness: 0.0,
         },
         false,
     )
@@ -107,6 +265,7 @@ pub fn sphere() -> Result<SceneBuilder> {
             albedo: [0.95; 3],
             g: 0.5,
             eta: 1.33,
+            roughness: 0.0,
         },
         true,
     )
@@ -158,6 +317,7 @@ pub fn tiny() -> Result<SceneBuilder> {
                 multiscatter_color: Vec3::new(0.8, 0.6, 0.5),
                 scatter_anisotropy: 0.3,
                 ior: 1.3,
+                roughness: 0.0,
             }),
             emission: Vec3::ZERO,
         },
@@ -269,6 +429,7 @@ pub fn taper() -> Result<SceneBuilder> {
                 albedo: [0.99999; 3],
                 g: 0.95,
                 eta: 1.5,
+                roughness: 0.0,
             }),
             emission: Vec3::ZERO,
         },
@@ -339,6 +500,7 @@ pub fn matrix() -> Result<SceneBuilder> {
                     albedo: [albedo; 3],
                     g,
                     eta,
+                    roughness: 0.0,
                 }),
                 emission: Vec3::ZERO,
             },
@@ -417,13 +579,32 @@ fn sphere_scene(medium: SubsurfaceMedium, sun: bool) -> Result<SceneBuilder> {
 /// A grey floor with its top at y = 0 and an area light 0.7 above it.
 fn floor_and_light(scene: &mut SceneBuilder) -> Result<()> {
     let grey = scene.material("floor", &MaterialSpec::diffuse(Vec3::splat(0.5)));
+    floor_and_light_with(scene, grey, None)
+}
+
+/// [`floor_and_light`] with the floor's `material`, and texture coordinates
+/// (x, z) times `uv_scale` where given.
+fn floor_and_light_with(scene: &mut SceneBuilder, material: MaterialId, uv_scale: Option<f32>) -> Result<()> {
     let slab = Vec3::new(0.8, 0.01, 0.8);
     let floor = Shape::RoundedBox {
         half_extents: slab,
         radius: 0.005,
     }
     .mesh(2)?;
-    scene.object("floor", &floor, grey, on_floor(Vec3::ZERO, -slab.y, 0.0));
+    let uv = uv_scale.map(|k| {
+        floor
+            .positions
+            .iter()
+            .map(|p| Vec2::new(p.x, p.z) * k)
+            .collect::<Vec<_>>()
+    });
+    scene.object_with_texcoords(
+        "floor",
+        &floor,
+        uv.as_deref(),
+        material,
+        on_floor(Vec3::ZERO, -slab.y, 0.0),
+    );
     let light = scene.material("light", &MaterialSpec::emitter(Vec3::new(1.0, 0.95, 0.88) * 15.0));
     let panel = sharp_box(Vec3::new(0.2, 0.005, 0.2))?;
     scene.object(
@@ -474,6 +655,7 @@ fn soap_medium(attenuation_color: Vec3, attenuation_distance: f32, multiscatter_
             multiscatter_color,
             scatter_anisotropy: 0.9,
             ior,
+            roughness: 0.0,
         }),
         emission: Vec3::ZERO,
     }

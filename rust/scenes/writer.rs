@@ -10,7 +10,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use glam::{Affine3A, Quat, Vec3};
+use glam::{Affine3A, Quat, Vec2, Vec3};
 use serde_json::{json, Map, Value};
 
 use crate::error::{Error, Result};
@@ -32,6 +32,9 @@ pub struct MaterialSpec {
 pub enum SurfaceSpec {
     /// baseColorFactor, not metallic.
     Diffuse { color: Vec3 },
+    /// glTF's metallic-roughness BRDF, its dielectric layer glTF's default
+    /// (ior 1.5, specularFactor 1).
+    MetallicRoughness { color: Vec3, metallic: f32, roughness: f32 },
     /// KHR_materials_transmission (factor 1) with KHR_materials_ior.
     Dielectric { ior: f32 },
     /// A medium as glTF describes it (KHR_materials_volume + _volume_scatter).
@@ -50,6 +53,8 @@ pub struct VolumeSpec {
     pub multiscatter_color: Vec3,
     pub scatter_anisotropy: f32,
     pub ior: f32,
+    /// The boundary's roughnessFactor.
+    pub roughness: f32,
 }
 
 impl MaterialSpec {
@@ -73,6 +78,10 @@ impl MaterialSpec {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MaterialId(usize);
 
+/// Index of a texture in its [`SceneBuilder`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TextureId(usize);
+
 /// Collects a scene's pieces as glTF JSON and one binary buffer.
 #[derive(Debug, Default)]
 pub struct SceneBuilder {
@@ -82,6 +91,9 @@ pub struct SceneBuilder {
     accessors: Vec<Value>,
     buffer_views: Vec<Value>,
     lights: Vec<Value>,
+    images: Vec<Value>,
+    samplers: Vec<Value>,
+    textures: Vec<Value>,
     camera: Option<(Value, Value)>,
     environment: Option<Value>,
     extensions_used: BTreeSet<&'static str>,
@@ -116,16 +128,21 @@ impl SceneBuilder {
         let mut material = Map::new();
         material.insert("name".into(), json!(name));
         let mut extensions: Vec<(&'static str, Value)> = Vec::new();
-        let (base_color, roughness) = match &spec.surface {
+        let (base_color, metallic, roughness) = match &spec.surface {
             SurfaceSpec::Diffuse { color } => {
                 // No specular layer: glTF's exact Lambertian.
                 extensions.push(("KHR_materials_specular", json!({ "specularFactor": 0.0 })));
-                (*color, 1.0)
+                (*color, 0.0, 1.0)
             }
+            SurfaceSpec::MetallicRoughness {
+                color,
+                metallic,
+                roughness,
+            } => (*color, *metallic, *roughness),
             SurfaceSpec::Dielectric { ior } => {
                 extensions.push(("KHR_materials_transmission", json!({ "transmissionFactor": 1.0 })));
                 extensions.push(("KHR_materials_ior", json!({ "ior": num(*ior) })));
-                (Vec3::ONE, 0.0)
+                (Vec3::ONE, 0.0, 0.0)
             }
             SurfaceSpec::Volume(v) => {
                 extensions.push(("KHR_materials_transmission", json!({ "transmissionFactor": 1.0 })));
@@ -147,7 +164,7 @@ impl SceneBuilder {
                     }),
                 ));
                 extensions.push(("KHR_materials_ior", json!({ "ior": num(v.ior) })));
-                (Vec3::ONE, 0.0)
+                (Vec3::ONE, 0.0, v.roughness)
             }
             SurfaceSpec::Medium(m) => {
                 extensions.push(("KHR_materials_transmission", json!({ "transmissionFactor": 1.0 })));
@@ -160,15 +177,15 @@ impl SceneBuilder {
                         "eta": m.eta,
                     }),
                 );
-                (Vec3::ONE, 0.0)
+                (Vec3::ONE, 0.0, m.roughness as f32)
             }
         };
         material.insert(
             "pbrMetallicRoughness".into(),
             json!({
                 "baseColorFactor": [num(base_color.x), num(base_color.y), num(base_color.z), 1.0],
-                "metallicFactor": 0.0,
-                "roughnessFactor": roughness,
+                "metallicFactor": num(metallic),
+                "roughnessFactor": num(roughness),
             }),
         );
         let strength = spec.emission.max_element();
@@ -186,6 +203,32 @@ impl SceneBuilder {
         MaterialId(self.materials.len() - 1)
     }
 
+    /// A texture of an encoded image (PNG, JPEG or WebP, by `mime_type`)
+    /// stored in the buffer, sampled with `nearest` or bilinear filtering and
+    /// glTF's wrap mode codes (10497 repeat, 33071 clamp, 33648 mirror).
+    pub fn texture(&mut self, encoded: &[u8], mime_type: &str, nearest: bool, wrap: u32) -> TextureId {
+        let offset = self.bin.len();
+        self.bin.extend_from_slice(encoded);
+        // Accessors that follow stay 4-byte aligned.
+        self.bin.resize(self.bin.len().next_multiple_of(4), 0);
+        self.buffer_views
+            .push(json!({ "buffer": 0, "byteOffset": offset, "byteLength": encoded.len() }));
+        self.images
+            .push(json!({ "bufferView": self.buffer_views.len() - 1, "mimeType": mime_type }));
+        let filter = if nearest { 9728 } else { 9729 };
+        self.samplers
+            .push(json!({ "magFilter": filter, "minFilter": filter, "wrapS": wrap, "wrapT": wrap }));
+        self.textures
+            .push(json!({ "source": self.images.len() - 1, "sampler": self.samplers.len() - 1 }));
+        TextureId(self.textures.len() - 1)
+    }
+
+    /// Gives `material` a baseColorTexture, read through TEXCOORD_0.
+    pub fn base_color_texture(&mut self, material: MaterialId, texture: TextureId) -> &mut Self {
+        self.materials[material.0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({ "index": texture.0 });
+        self
+    }
+
     /// One node with one mesh of one triangle primitive, placed by `world_from_object`.
     pub fn object(
         &mut self,
@@ -194,6 +237,19 @@ impl SceneBuilder {
         material: MaterialId,
         world_from_object: Affine3A,
     ) -> &mut Self {
+        self.object_with_texcoords(name, mesh, None, material, world_from_object)
+    }
+
+    /// [`Self::object`] with a TEXCOORD_0 per vertex of `mesh`.
+    pub fn object_with_texcoords(
+        &mut self,
+        name: &str,
+        mesh: &TriangleMesh,
+        texcoords: Option<&[Vec2]>,
+        material: MaterialId,
+        world_from_object: Affine3A,
+    ) -> &mut Self {
+        debug_assert!(texcoords.is_none_or(|t| t.len() == mesh.positions.len()));
         debug_assert!(material.0 < self.materials.len(), "material from another builder");
         let (lo, hi) = mesh
             .positions
@@ -217,10 +273,18 @@ impl SceneBuilder {
             json!({ "componentType": 5125, "count": 3 * mesh.indices.len(), "type": "SCALAR" }),
             ELEMENT_ARRAY_BUFFER,
         );
+        let mut attributes = json!({ "POSITION": position, "NORMAL": normal });
+        if let Some(texcoords) = texcoords {
+            attributes["TEXCOORD_0"] = json!(self.accessor(
+                texcoords.iter().flat_map(|t| t.to_array()).map(f32::to_le_bytes),
+                json!({ "componentType": 5126, "count": count, "type": "VEC2" }),
+                ARRAY_BUFFER,
+            ));
+        }
         self.meshes.push(json!({
             "name": name,
             "primitives": [{
-                "attributes": { "POSITION": position, "NORMAL": normal },
+                "attributes": attributes,
                 "indices": indices,
                 "material": material.0,
                 "mode": 4,
@@ -329,6 +393,9 @@ impl SceneBuilder {
             ("materials", &self.materials),
             ("accessors", &self.accessors),
             ("bufferViews", &self.buffer_views),
+            ("images", &self.images),
+            ("samplers", &self.samplers),
+            ("textures", &self.textures),
         ] {
             if !values.is_empty() {
                 root.insert(key.into(), json!(values));

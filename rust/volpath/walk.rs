@@ -2,16 +2,18 @@
 //!
 //! Exponential free flights in a homogeneous medium, Henyey-Greenstein
 //! scattering, Russian roulette by the albedo at every scattering vertex (so
-//! every recorded exit has weight one), and a smooth dielectric boundary that
-//! reflects with the exact Fresnel probability (total internal reflection
-//! included) and otherwise refracts out. Internal reflections record nothing;
-//! a path that leaves without having scattered is dropped, as in the paper.
+//! every recorded exit has weight one), and a dielectric boundary
+//! ([`Interface`]): smooth, it reflects with the exact Fresnel probability
+//! (total internal reflection included) and otherwise refracts out; rough, it
+//! does so off GGX micro-normals. Internal reflections record nothing; a path
+//! that leaves without having scattered is dropped, as in the paper.
 
 use glam::DVec3;
 use rand::Rng;
 
 use super::boundary::{Boundary, Flight};
-use super::fresnel::{fresnel_dielectric, reflect, refract};
+use super::fresnel::refract;
+use super::interface::{Crossing, Interface};
 use super::phase::hg_sample;
 use crate::error::{check_range, Error, Result};
 
@@ -28,6 +30,8 @@ pub struct WalkMedium {
     pub g: f64,
     /// Relative index of refraction, medium over outside (1 = index matched).
     pub eta: f64,
+    /// The boundary's micro-surface (smooth unless [`Self::with_roughness`]).
+    pub interface: Interface,
 }
 
 impl WalkMedium {
@@ -40,6 +44,17 @@ impl WalkMedium {
             albedo: m.albedo,
             g: m.g,
             eta,
+            interface: Interface::SMOOTH,
+        })
+    }
+
+    /// The same medium behind a GGX boundary of glTF perceptual `roughness`
+    /// (in [0, 1]; 0 is smooth).
+    pub fn with_roughness(self, roughness: f64) -> Result<Self> {
+        check_range("roughness", roughness, 0.0, 1.0, "a glTF roughness in [0, 1]")?;
+        Ok(WalkMedium {
+            interface: Interface::from_roughness(roughness),
+            ..self
         })
     }
 }
@@ -55,7 +70,8 @@ pub enum PathOutcome {
         direction: DVec3,
         bounces: u32,
     },
-    /// Killed by Russian roulette (absorption) at a scattering vertex.
+    /// Killed by Russian roulette: absorbed at a scattering vertex, or lost
+    /// to a rough boundary's micro-surface.
     Absorbed { bounces: u32 },
     /// Left the medium without scattering: the training set drops these, a
     /// renderer continues them as specular transmission through the object.
@@ -99,18 +115,19 @@ pub fn trace_path<B: Boundary, R: Rng>(
         match boundary.exit(p, d, t) {
             Flight::Leaked => return PathOutcome::Leaked,
             Flight::Crossing(hit) => {
-                let cos_i = d.dot(hit.normal);
-                if rng.random::<f64>() < fresnel_dielectric(cos_i, medium.eta) {
-                    reflections += 1;
-                    if reflections > MAX_BOUNCES {
-                        return PathOutcome::Capped;
+                let out = match medium.interface.sample(d, -hit.normal, medium.eta, || rng.random()) {
+                    Crossing::Reflected(reflected) => {
+                        reflections += 1;
+                        if reflections > MAX_BOUNCES {
+                            return PathOutcome::Capped;
+                        }
+                        d = reflected;
+                        p = hit.inside;
+                        continue;
                     }
-                    d = reflect(d, hit.normal);
-                    p = hit.inside;
-                    continue;
-                }
-                // Fresnel < 1 here, so the refraction exists.
-                let out = refract(d, -hit.normal, medium.eta).unwrap_or(d);
+                    Crossing::Refracted(out) => out,
+                    Crossing::Lost => return PathOutcome::Absorbed { bounces },
+                };
                 if bounces == 0 {
                     return PathOutcome::Unscattered {
                         position: hit.point,

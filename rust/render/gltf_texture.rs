@@ -1,0 +1,180 @@
+//! glTF textures to [`TextureRef`]s: the sampler, KHR_texture_transform, and
+//! the image, decoded once however many textures use it.
+//!
+//! Images are PNG, JPEG or WebP (EXT_texture_webp, with or without a
+//! fallback source); they are read from the file's buffers, from a file
+//! beside it or from a data URI. KTX2 (KHR_texture_basisu) is refused with
+//! an error that names the texture. Only images that a read texture uses are
+//! decoded.
+
+use std::path::Path;
+
+use glam::Vec2;
+use serde_json::Value;
+
+use super::texture::{texture_transform, Encoding, Filter, Image, Sampler, TextureRef, Wrap};
+use crate::error::{Error, Result};
+
+/// Decodes a document's images on first use.
+pub struct Images<'a> {
+    path: &'a Path,
+    document: &'a gltf::Document,
+    buffers: &'a [gltf::buffer::Data],
+    /// Per glTF image, its index in `decoded` once decoded.
+    slots: Vec<Option<usize>>,
+    pub decoded: Vec<Image>,
+}
+
+impl<'a> Images<'a> {
+    pub fn new(path: &'a Path, document: &'a gltf::Document, buffers: &'a [gltf::buffer::Data]) -> Self {
+        Images {
+            path,
+            document,
+            buffers,
+            slots: vec![None; document.images().len()],
+            decoded: Vec::new(),
+        }
+    }
+
+    /// The texture `info` names, as `what` (e.g. "material 'skin':
+    /// baseColorTexture") reads it.
+    pub fn texture(&mut self, info: &gltf::texture::Info, encoding: Encoding, what: &str) -> Result<TextureRef> {
+        self.texture_at(
+            &info.texture(),
+            info.tex_coord(),
+            info.texture_transform(),
+            encoding,
+            what,
+        )
+    }
+
+    /// [`Self::texture`] from a texture, its texCoord and its transform
+    /// (glTF's normal and occlusion textures have their own info types).
+    pub fn texture_at(
+        &mut self,
+        texture: &gltf::Texture,
+        tex_coord: u32,
+        transform: Option<gltf::texture::TextureTransform>,
+        encoding: Encoding,
+        what: &str,
+    ) -> Result<TextureRef> {
+        let fail = |problem: String| Error::file(self.path, format!("{what}: texture {}: {problem}", texture.index()));
+        let source = match image_source(texture) {
+            Ok(source) => source,
+            Err(problem) => return Err(fail(problem)),
+        };
+        let image = match self.slots[source] {
+            Some(slot) => slot,
+            None => {
+                let image = self
+                    .document
+                    .images()
+                    .nth(source)
+                    .ok_or_else(|| fail(format!("no image {source}")))?;
+                let decoded = decode(self.path, self.buffers, &image).map_err(&fail)?;
+                self.decoded.push(decoded);
+                self.slots[source] = Some(self.decoded.len() - 1);
+                self.decoded.len() - 1
+            }
+        };
+        let sampler = texture.sampler();
+        let wrap = |mode| match mode {
+            gltf::texture::WrappingMode::ClampToEdge => Wrap::ClampToEdge,
+            gltf::texture::WrappingMode::MirroredRepeat => Wrap::MirroredRepeat,
+            gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
+        };
+        let filter = match sampler.mag_filter() {
+            Some(gltf::texture::MagFilter::Nearest) => Filter::Nearest,
+            _ => Filter::Bilinear,
+        };
+        let (texcoord, transform) = match transform {
+            Some(t) => (
+                t.tex_coord().unwrap_or(tex_coord),
+                texture_transform(Vec2::from(t.offset()), t.rotation(), Vec2::from(t.scale())),
+            ),
+            None => (tex_coord, glam::Affine2::IDENTITY),
+        };
+        if !transform.is_finite() {
+            return Err(fail("KHR_texture_transform is not finite".into()));
+        }
+        Ok(TextureRef {
+            image,
+            sampler: Sampler {
+                wrap: [wrap(sampler.wrap_s()), wrap(sampler.wrap_t())],
+                filter,
+            },
+            encoding,
+            texcoord: texcoord as usize,
+            transform,
+        })
+    }
+}
+
+/// The image a texture shows: its core source, else EXT_texture_webp's.
+fn image_source(texture: &gltf::Texture) -> std::result::Result<usize, String> {
+    let extension = |name: &str| {
+        texture
+            .extension_value(name)
+            .and_then(|e| e.get("source"))
+            .and_then(Value::as_u64)
+    };
+    if let Some(image) = texture.source() {
+        return Ok(image.index());
+    }
+    if let Some(image) = extension("EXT_texture_webp") {
+        return Ok(image as usize);
+    }
+    if extension("KHR_texture_basisu").is_some() {
+        return Err("a KTX2 image (KHR_texture_basisu), which this renderer cannot read; \
+                    give the texture a PNG, JPEG or WebP source"
+            .into());
+    }
+    Err("no image source".into())
+}
+
+/// The image's encoded bytes, decoded to RGBA8.
+fn decode(
+    path: &Path,
+    buffers: &[gltf::buffer::Data],
+    image: &gltf::image::Image,
+) -> std::result::Result<Image, String> {
+    let (bytes, mime, label) = match image.source() {
+        gltf::image::Source::View { view, mime_type } => {
+            let buffer = &buffers[view.buffer().index()];
+            let range = view.offset()..view.offset() + view.length();
+            let bytes = buffer
+                .get(range)
+                .ok_or_else(|| format!("image {}: its buffer view lies outside its buffer", image.index()))?;
+            (bytes.to_vec(), Some(mime_type), format!("image {}", image.index()))
+        }
+        gltf::image::Source::Uri { uri, mime_type } => {
+            let label = if uri.starts_with("data:") {
+                format!("image {} (data URI)", image.index())
+            } else {
+                format!("image '{uri}'")
+            };
+            // The gltf crate's buffer reader resolves files and data URIs alike.
+            let base = path.parent().unwrap_or(Path::new("."));
+            let data = gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), Some(base))
+                .map_err(|e| format!("{label}: {e}"))?;
+            (data.0, mime_type, label)
+        }
+    };
+    if mime == Some("image/ktx2") || bytes.starts_with(b"\xABKTX 20\xBB") {
+        return Err(format!(
+            "{label} is KTX2, which this renderer cannot read; use PNG, JPEG or WebP"
+        ));
+    }
+    let decoded = image::load_from_memory(&bytes).map_err(|e| format!("{label}: {e}"))?;
+    let rgba = decoded.to_rgba8();
+    let (width, height) = rgba.dimensions();
+    if width == 0 || height == 0 {
+        return Err(format!("{label} is empty"));
+    }
+    Ok(Image {
+        name: label,
+        width,
+        height,
+        texels: rgba.pixels().map(|p| p.0).collect(),
+    })
+}
