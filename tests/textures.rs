@@ -481,3 +481,30 @@ fn a_normal_texture_bends_the_shading_normal() {
     }
     remove(&path);
 }
+
+/// emissiveTexture scales emissiveFactor: a black quad that emits through
+/// the checker shows each texel times the factor, which the camera's rays
+/// see directly (within 0.1%).
+#[test]
+fn an_emissive_texture_scales_the_emission() {
+    let texture = checker();
+    let path = textured_quad("emissive", &encoded(&texture, ImageFormat::Png), "image/png", |j| {
+        let m = &mut j["materials"][0];
+        m["pbrMetallicRoughness"] = json!({ "baseColorFactor": [0.0, 0.0, 0.0, 1.0], "metallicFactor": 0.0 });
+        m["emissiveFactor"] = json!([1.0, 0.5, 1.0]);
+        m["emissiveTexture"] = json!({ "index": 0 });
+    });
+    let means = texel_means(&path);
+    for (i, mean) in means.iter().enumerate() {
+        let texel = texture.get_pixel(i as u32 % 4, i as u32 / 4).0;
+        for (c, factor) in [1.0, 0.5, 1.0].into_iter().enumerate() {
+            let expected = f64::from(srgb_to_linear(texel[c]) * factor);
+            let (m, _) = mean[c];
+            assert!(
+                (m - expected).abs() <= 1e-3 * expected + 1e-6,
+                "texel {i} channel {c}: {m}, expected {expected}"
+            );
+        }
+    }
+    remove(&path);
+}

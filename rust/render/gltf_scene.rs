@@ -355,6 +355,13 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
             "metallicRoughnessTexture",
             matches!(surface, Surface::Glossy(_)),
         )?,
+        // The closure's last use: the normal texture's info is of another type.
+        emissive: read(
+            m.emissive_texture(),
+            Encoding::Srgb,
+            "emissiveTexture",
+            emission != Vec3::ZERO,
+        )?,
         normal: match m.normal_texture() {
             Some(normal) if matches!(surface, Surface::Diffuse { .. } | Surface::Glossy(_)) => {
                 let what = format!("material '{name}': normalTexture");

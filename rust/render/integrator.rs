@@ -363,11 +363,12 @@ impl Tracer<'_> {
         let material = &self.scene.materials[self.scene.objects[hit.object].material];
         let front = p.direction.dot(hit.normal) < 0.0;
         if front && material.emission != Vec3::ZERO {
+            let emission = self.scene.emission(hit.object, hit.face, hit.barycentric);
             let weight = p.previous.map_or(1.0, |(from, pdf)| {
                 let face = (self.geometry.face_offset(hit.object) + hit.face) as usize;
                 power_heuristic(pdf, self.lights.triangle_pdf(face, from, hit.point, hit.normal))
             });
-            p.radiance += p.throughput * material.emission * weight;
+            p.radiance += p.throughput * emission * weight;
         }
         if p.depth >= self.max_depth {
             return Step::Done;
@@ -492,7 +493,7 @@ impl Tracer<'_> {
         let u_select = p.sampler.get1d();
         let u_light = p.sampler.get2d();
         let origin = point + geometric * self.geometry.epsilon;
-        if let Some(light) = self.lights.sample(point, u_select, u_light) {
+        if let Some(light) = self.lights.sample(self.scene, point, u_select, u_light) {
             let wo = -p.direction;
             let f = lobe.eval_cos(shading, wo, light.wi);
             if light.wi.dot(geometric) > 0.0 && f != Vec3::ZERO {

@@ -46,6 +46,9 @@ enum Light {
         normal: Vec3,
         area: f32,
         radiance: Vec3,
+        /// The scene object and its face, where an emissive texture varies
+        /// the radiance over the triangle.
+        textured: Option<(usize, u32)>,
     },
     Environment,
     Punctual(PunctualLight),
@@ -157,7 +160,8 @@ impl Lights {
         let mut power = Vec::new();
         let mut light_of_face = std::collections::HashMap::new();
         for (index, object) in scene.objects.iter().enumerate() {
-            let radiance = scene.materials[object.material].emission;
+            let material = &scene.materials[object.material];
+            let radiance = material.emission;
             if radiance.max_element() <= 0.0 {
                 continue;
             }
@@ -166,11 +170,14 @@ impl Lights {
                 light_of_face.insert(offset + face, lights.len());
                 let area = object.mesh.triangle_area(face) as f32;
                 power.push(PI * area * luminance(radiance));
+                // A textured emitter is chosen by its factor's power: the
+                // choice need only be positive wherever the light may be.
                 lights.push(Light::Triangle {
                     vertices: object.mesh.triangle(face),
                     normal: object.mesh.face_normal(face),
                     area,
                     radiance,
+                    textured: material.textures.emissive.map(|_| (index, face as u32)),
                 });
             }
         }
@@ -237,9 +244,10 @@ impl Lights {
         s.pmf(i) * distance2 / (cos * area)
     }
 
-    /// One light sample for a shading point at `point`; None when the scene has
-    /// no emitter that can be sampled or the sample carries nothing.
-    pub fn sample(&self, point: Vec3, u_select: f32, u: Vec2) -> Option<LightSample> {
+    /// One light sample for a shading point at `point` of `scene` (the scene
+    /// the lights were made from); None when it has no emitter that can be
+    /// sampled or the sample carries nothing.
+    pub fn sample(&self, scene: &Scene, point: Vec3, u_select: f32, u: Vec2) -> Option<LightSample> {
         let selection = self.selection.as_ref()?;
         let (index, _) = selection.sample(u_select);
         let select = selection.pmf(index);
@@ -249,6 +257,7 @@ impl Lights {
                 normal,
                 area,
                 radiance,
+                textured,
             } => {
                 let [b1, b2] = uniform_triangle(u);
                 let [a, b, c] = *vertices;
@@ -264,7 +273,7 @@ impl Lights {
                 LightSample {
                     wi,
                     point: Some(p),
-                    radiance: *radiance,
+                    radiance: textured.map_or(*radiance, |(object, face)| scene.emission(object, face, [b1, b2])),
                     pdf: select * distance2 / (cos * *area),
                     delta: false,
                 }
@@ -418,7 +427,7 @@ mod tests {
         let from = Vec3::new(0.3, 0.0, 0.2);
         for i in 1..100 {
             let s = lights
-                .sample(from, halton(i, 5), Vec2::new(halton(i, 2), halton(i, 3)))
+                .sample(&scene, from, halton(i, 5), Vec2::new(halton(i, 2), halton(i, 3)))
                 .expect("the quad faces down, toward the point");
             let hit = geometry.intersect(from, s.wi, f32::INFINITY).unwrap();
             let face = (geometry.face_offset(hit.object) + hit.face) as usize;
@@ -426,5 +435,97 @@ mod tests {
             assert!((pdf - s.pdf).abs() < 1e-3 * s.pdf, "{pdf} vs {}", s.pdf);
             assert_eq!(s.radiance, Vec3::splat(3.0));
         }
+    }
+
+    /// An emissive texture varies the radiance of light samples over the
+    /// triangle: the irradiance that light sampling estimates at a point
+    /// below a half-bright quad is the one a quadrature over the quad gives.
+    #[test]
+    fn textured_emitters_are_sampled_with_their_texture() {
+        use crate::render::scene::{MaterialTextures, VertexAttributes};
+        use crate::render::texture::{Encoding, Filter, Image, Sampler, TextureRef, Wrap};
+        let positions = vec![
+            Vec3::new(-1.0, 2.0, -1.0),
+            Vec3::new(1.0, 2.0, -1.0),
+            Vec3::new(1.0, 2.0, 1.0),
+            Vec3::new(-1.0, 2.0, 1.0),
+        ];
+        let uv = positions
+            .iter()
+            .map(|p| Vec2::new(0.5 + 0.5 * p.x, 0.5 + 0.5 * p.z))
+            .collect();
+        let quad = TriangleMesh::new("quad", positions, vec![[0, 1, 2], [0, 2, 3]], None).unwrap();
+        let texture = TextureRef {
+            image: 0,
+            sampler: Sampler {
+                wrap: [Wrap::ClampToEdge; 2],
+                filter: Filter::Nearest,
+            },
+            encoding: Encoding::Linear,
+            texcoord: 0,
+            transform: glam::Affine2::IDENTITY,
+        };
+        let scene = Scene {
+            source: "quad".into(),
+            camera: Camera {
+                world_from_camera: glam::Affine3A::IDENTITY,
+                yfov: 1.0,
+                aspect_ratio: None,
+            },
+            objects: vec![Object {
+                name: "quad".into(),
+                mesh: quad,
+                material: 0,
+                attributes: VertexAttributes {
+                    texcoords: vec![uv],
+                    ..Default::default()
+                },
+            }],
+            materials: vec![Material {
+                name: "lamp".into(),
+                emission: Vec3::splat(3.0),
+                surface: Surface::Diffuse { albedo: Vec3::ZERO },
+                textures: MaterialTextures {
+                    emissive: Some(texture),
+                    ..Default::default()
+                },
+            }],
+            environment: None,
+            punctual_lights: Vec::new(),
+            // x < 0 emits fully, x > 0 a fifth.
+            images: vec![Image {
+                name: "halves".into(),
+                width: 2,
+                height: 1,
+                texels: vec![[255; 4], [51, 51, 51, 255]],
+            }],
+        };
+        let geometry = SceneGeometry::new(&scene);
+        let lights = Lights::new(&scene, &geometry);
+        let from = Vec3::new(0.5, 0.0, 0.2);
+        let n = 20_000;
+        let sampled: f64 = (1..=n)
+            .filter_map(|i| lights.sample(&scene, from, halton(i, 5), Vec2::new(halton(i, 2), halton(i, 3))))
+            .map(|s| f64::from(s.radiance.x * s.wi.y / s.pdf))
+            .sum::<f64>()
+            / n as f64;
+        // Midpoint rule over the quad: L cos cos' / r^2 dA.
+        let m = 400;
+        let mut exact = 0.0f64;
+        for a in 0..m {
+            for b in 0..m {
+                let p = Vec3::new(
+                    -1.0 + (2.0 * a as f32 + 1.0) / m as f32,
+                    2.0,
+                    -1.0 + (2.0 * b as f32 + 1.0) / m as f32,
+                );
+                let to = p - from;
+                let r2 = to.length_squared();
+                let cos = to.y / r2.sqrt();
+                let radiance = if p.x < 0.0 { 3.0 } else { 0.6 };
+                exact += f64::from(radiance * cos * cos / r2) * 4.0 / (m * m) as f64;
+            }
+        }
+        assert!((sampled - exact).abs() < 5e-3 * exact, "{sampled} vs {exact}");
     }
 }

@@ -92,6 +92,8 @@ pub struct MaterialTextures {
     /// normalTexture (linear), a tangent-space normal per texel, and its
     /// scale of the normal's x and y.
     pub normal: Option<(TextureRef, f32)>,
+    /// emissiveTexture (sRGB): it scales the emission.
+    pub emissive: Option<TextureRef>,
 }
 
 impl MaterialTextures {
@@ -100,6 +102,7 @@ impl MaterialTextures {
             ("baseColorTexture", self.base_color.as_ref()),
             ("metallicRoughnessTexture", self.metallic_roughness.as_ref()),
             ("normalTexture", self.normal.as_ref().map(|(t, _)| t)),
+            ("emissiveTexture", self.emissive.as_ref()),
         ]
         .into_iter()
         .filter_map(|(name, t)| t.map(|t| (name, t)))
@@ -146,6 +149,16 @@ impl Scene {
         (t * local.x + b * local.y + shading * local.z)
             .try_normalize()
             .unwrap_or(shading)
+    }
+
+    /// The radiance `object` emits at a point of `face`: its material's
+    /// emission times its emissive texture there.
+    pub fn emission(&self, object: usize, face: u32, barycentric: [f32; 2]) -> Vec3 {
+        let material = &self.materials[self.objects[object].material];
+        match &material.textures.emissive {
+            Some(texture) => material.emission * self.lookup(object, texture, face, barycentric).truncate(),
+            None => material.emission,
+        }
     }
 
     /// `texture` of `object`'s material at a point of `face`.
