@@ -378,6 +378,18 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
         .into_iter()
         .filter(|t| !read.contains(&t.as_str()))
         .collect();
+    // Rasterisers' stand-ins for what a path tracer computes.
+    let (unneeded, ignored): (Vec<String>, Vec<String>) = ignored
+        .into_iter()
+        .partition(|t| t == "occlusionTexture" || t == "KHR_materials_volume.thicknessTexture");
+    if !unneeded.is_empty() {
+        log::warn!(
+            "{}: material '{name}': {} not read: a path tracer computes occlusion and traces \
+             the volume's own thickness",
+            path.display(),
+            unneeded.join(", ")
+        );
+    }
     if !ignored.is_empty() {
         log::warn!(
             "{}: material '{name}': textures are ignored (factors only): {}",
