@@ -508,3 +508,33 @@ fn an_emissive_texture_scales_the_emission() {
     }
     remove(&path);
 }
+
+/// On an SSS material, KHR_materials_volume_scatter's multiscatterColorTexture
+/// (the name KHR_materials_scatter gives it) is the albedo's texture, in the
+/// base colour texture's place: the same texture under either name renders
+/// the same image, sample for sample.
+#[test]
+fn a_multiscatter_texture_is_the_sss_albedo_texture() {
+    let medium = SubsurfaceMedium {
+        sigma_t: [30.0; 3],
+        albedo: [0.98; 3],
+        g: 0.0,
+        eta: 1.33,
+        roughness: 0.0,
+    };
+    let path = textured_sphere("base-named", medium, 100, true);
+    let by_base_color = render_at(&path, Method::Volpath, 4);
+    let mut json: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let m = &mut json["materials"][0];
+    let info = m["pbrMetallicRoughness"]
+        .as_object_mut()
+        .unwrap()
+        .remove("baseColorTexture")
+        .unwrap();
+    m["extensions"]["KHR_materials_volume_scatter"] = json!({ "multiscatterColorTexture": info });
+    std::fs::write(&path, serde_json::to_vec(&json).unwrap()).unwrap();
+    let scene = load(&path, &LoadOptions::default()).unwrap();
+    assert!(scene.materials[0].textures.base_color.is_some());
+    assert_eq!(render_at(&path, Method::Volpath, 4), by_base_color);
+    remove(&path);
+}

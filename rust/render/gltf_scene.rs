@@ -198,6 +198,10 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Scene> {
     })
 }
 
+/// The property of KHR_materials_volume_scatter that holds a texture of its
+/// multiscatterColor.
+const MULTISCATTER_TEXTURE: &str = "multiscatterColorTexture";
+
 /// What a primitive's material reads of its texture coordinates and colours:
 /// the set its base colour texture names (which must exist), and COLOR_0 on
 /// every surface but glass.
@@ -336,6 +340,20 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
             Surface::Glossy(Box::new(brdf))
         }
     };
+    // An SSS material's multiple-scattering colour may have its own texture
+    // (KHR_materials_scatter's name); it takes the base colour's place.
+    let multiscatter = m
+        .extension_value("KHR_materials_volume_scatter")
+        .and_then(|e| e.get(MULTISCATTER_TEXTURE))
+        .filter(|_| matches!(surface, Surface::Subsurface(_)));
+    let base_color = match multiscatter {
+        Some(info) => Some(images.texture_info_json(
+            info,
+            Encoding::Srgb,
+            &format!("material '{name}': KHR_materials_volume_scatter.{MULTISCATTER_TEXTURE}"),
+        )?),
+        None => None,
+    };
     let mut read = |info: Option<gltf::texture::Info>, encoding, what: &str, applies: bool| match info {
         Some(info) if applies => images
             .texture(&info, encoding, &format!("material '{name}': {what}"))
@@ -343,12 +361,15 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
         _ => Ok(None),
     };
     let textures = MaterialTextures {
-        base_color: read(
-            pbr.base_color_texture(),
-            Encoding::Srgb,
-            "baseColorTexture",
-            !matches!(surface, Surface::Dielectric { .. }),
-        )?,
+        base_color: match base_color {
+            Some(texture) => Some(texture),
+            None => read(
+                pbr.base_color_texture(),
+                Encoding::Srgb,
+                "baseColorTexture",
+                !matches!(surface, Surface::Dielectric { .. }),
+            )?,
+        },
         metallic_roughness: read(
             pbr.metallic_roughness_texture(),
             Encoding::Linear,
@@ -373,7 +394,12 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
             _ => None,
         },
     };
-    let read: Vec<&str> = textures.iter().map(|(name, _)| name).collect();
+    let multiscatter_name = format!("KHR_materials_volume_scatter.{MULTISCATTER_TEXTURE}");
+    let mut read: Vec<&str> = textures.iter().map(|(name, _)| name).collect();
+    if multiscatter.is_some() {
+        read.retain(|&t| t != "baseColorTexture");
+        read.push(&multiscatter_name);
+    }
     let ignored: Vec<String> = ignored_textures(m)
         .into_iter()
         .filter(|t| !read.contains(&t.as_str()))

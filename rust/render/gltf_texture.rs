@@ -48,6 +48,26 @@ impl<'a> Images<'a> {
         )
     }
 
+    /// A texture named by a raw textureInfo (`{"index": n, "texCoord": k}`)
+    /// of an extension that the gltf crate does not parse.
+    pub fn texture_info_json(&mut self, info: &Value, encoding: Encoding, what: &str) -> Result<TextureRef> {
+        let fail = |problem: &str| Error::file(self.path, format!("{what}: {problem}"));
+        let index = info
+            .get("index")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| fail("no texture index"))?;
+        let tex_coord = match info.get("texCoord") {
+            None => 0,
+            Some(k) => k.as_u64().ok_or_else(|| fail("texCoord is not an index"))? as u32,
+        };
+        let texture = self
+            .document
+            .textures()
+            .nth(index as usize)
+            .ok_or_else(|| fail(&format!("texture {index} does not exist")))?;
+        self.texture_at(&texture, tex_coord, None, encoding, what)
+    }
+
     /// [`Self::texture`] from a texture, its texCoord and its transform
     /// (glTF's normal and occlusion textures have their own info types).
     pub fn texture_at(
