@@ -29,6 +29,7 @@ In Mitsuba terms (`mitsuba_dict`):
 | subsurface (sigma_t, albedo, g, eta) | `dielectric` (int_ior eta, ext_ior 1) with an `interior` `homogeneous` medium (sigma_t, albedo, `hg` phase g); face normals (the project refracts at the geometric normal) |
 | dielectric (eta, absorption) | `dielectric`, face normals; where it absorbs, an `interior` `homogeneous` medium of albedo 0 |
 | diffuse (albedo) | `diffuse` reflectance; the file's vertex normals where it has them (where they bend far from the facets, as on an 8-vertex box, the two renderers shade differently) |
+| diffuse baseColorTexture (factor 1, TEXCOORD_0, no transform) | `bitmap` reflectance of the image file (sRGB), `nearest` or `bilinear` by magFilter, the sampler's wrap mode; u, v in the PLY as glTF has them |
 | emission | an `area` emitter (one-sided, like the project's) on the shape, face normals |
 | environment colour | `constant` emitter |
 | environment map, strength | `envmap` scale strength, turned 180 degrees about y (the project's u is 0.5 + atan2(x, -z) / 2 pi, Mitsuba's atan2(x, -z) / 2 pi); not validated |
@@ -66,6 +67,13 @@ class Medium:
 
 
 @dataclass
+class Texture:
+    encoded: bytes  # the image file's bytes (PNG or JPEG)
+    nearest: bool  # magFilter NEAREST, else bilinear
+    wrap: str  # "repeat", "clamp" or "mirror", both axes
+
+
+@dataclass
 class Material:
     name: str
     kind: str  # "diffuse", "dielectric" or "subsurface"
@@ -74,6 +82,7 @@ class Material:
     absorption: tuple[float, float, float] = (0.0, 0.0, 0.0)  # dielectric, per unit length
     medium: Medium | None = None  # subsurface
     emission: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    texture: Texture | None = None  # diffuse: baseColorTexture, through TEXCOORD_0
 
 
 @dataclass
@@ -83,6 +92,7 @@ class Mesh:
     indices: np.ndarray  # (m, 3) int
     material: Material
     normals: np.ndarray | None = None  # (n, 3) per vertex, world space
+    texcoords: np.ndarray | None = None  # (n, 2) TEXCOORD_0, glTF's (u, v): v down the image
 
 
 @dataclass
@@ -177,7 +187,29 @@ def _rgb(x) -> tuple[float, float, float]:
     return tuple(float(c) for c in x[:3])
 
 
-def _material(m: dict, index: int) -> Material:
+_WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
+
+
+def _texture(gltf: dict, buffers: list[bytes], base: Path, info: dict, what: str) -> Texture:
+    """The texture a textureInfo names, where Mitsuba can show it as glTF says."""
+    if info.get("texCoord", 0) != 0 or "extensions" in info:
+        raise ValueError(f"{what}: only TEXCOORD_0 without KHR_texture_transform is translated")
+    texture = gltf["textures"][info["index"]]
+    image = gltf["images"][texture["source"]]
+    if "bufferView" in image:
+        view = gltf["bufferViews"][image["bufferView"]]
+        start = view.get("byteOffset", 0)
+        encoded = buffers[view["buffer"]][start : start + view["byteLength"]]
+    else:
+        encoded = (base / image["uri"]).read_bytes()
+    sampler = gltf.get("samplers", [])[texture["sampler"]] if "sampler" in texture else {}
+    wrap_s, wrap_t = sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)
+    if wrap_s != wrap_t:
+        raise ValueError(f"{what}: different wrap modes per axis are not translated")
+    return Texture(bytes(encoded), sampler.get("magFilter") == 9728, _WRAP[wrap_s])
+
+
+def _material(m: dict, index: int, texture=None) -> Material:
     name = m.get("name", f"material{index}")
     ext = m.get("extensions", {})
     extras = m.get("extras", {}) if isinstance(m.get("extras"), dict) else {}
@@ -224,7 +256,12 @@ def _material(m: dict, index: int) -> Material:
             f"material {name!r}: a metallic-roughness BRDF with a metal or a specular layer; "
             "only its Lambertian case (metallicFactor 0, KHR_materials_specular.specularFactor 0) is translated"
         )
-    return Material(name, "diffuse", albedo=_rgb(pbr.get("baseColorFactor", [1, 1, 1, 1])), emission=emission)
+    albedo = _rgb(pbr.get("baseColorFactor", [1, 1, 1, 1]))
+    info = pbr.get("baseColorTexture")
+    tex = texture(info, f"material {name!r}: baseColorTexture") if info is not None and texture else None
+    if tex is not None and albedo != (1.0, 1.0, 1.0):
+        raise ValueError(f"material {name!r}: a baseColorTexture with a factor other than 1 is not translated")
+    return Material(name, "diffuse", albedo=albedo, emission=emission, texture=tex)
 
 
 def read_gltf(path: Path) -> Scene:
@@ -240,7 +277,10 @@ def read_gltf(path: Path) -> Scene:
             buffers.append(base64.b64decode(uri.split(",", 1)[1]))
         else:
             buffers.append((path.parent / uri).read_bytes())
-    materials = [_material(m, i) for i, m in enumerate(gltf.get("materials", []))]
+    def texture(info: dict, what: str) -> Texture:
+        return _texture(gltf, buffers, path.parent, info, what)
+
+    materials = [_material(m, i, texture) for i, m in enumerate(gltf.get("materials", []))]
     default = Material("default", "diffuse", albedo=(DEFAULT_ALBEDO,) * 3)
     scene_index = gltf.get("scene", 0)
     scene_json = gltf["scenes"][scene_index]
@@ -272,7 +312,15 @@ def read_gltf(path: Path) -> Scene:
                 mesh_name = mesh.get("name", f"mesh{node['mesh']}")
                 name = f"{node_name}/{mesh_name}" + (f"#{k}" if len(primitives) > 1 else "")
                 material = materials[p["material"]] if "material" in p else default
-                meshes.append(Mesh(name, positions, indices, material, normals))
+                texcoords = None
+                if material.texture is not None:
+                    if "TEXCOORD_0" not in p["attributes"]:
+                        raise ValueError(f"{name}: textured material {material.name!r} without TEXCOORD_0")
+                    texcoords = _accessor(gltf, buffers, p["attributes"]["TEXCOORD_0"])
+                    if texcoords.dtype.kind != "f":
+                        raise ValueError(f"{name}: only float TEXCOORD_0 is translated")
+                    texcoords = texcoords.astype(float)
+                meshes.append(Mesh(name, positions, indices, material, normals, texcoords))
         if "camera" in node and camera is None:
             c = gltf["cameras"][node["camera"]]
             if c.get("type") == "perspective":
@@ -468,16 +516,27 @@ def enclosed_volume(positions: np.ndarray, indices: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
-def write_ply(path: Path, positions: np.ndarray, indices: np.ndarray, normals: np.ndarray | None = None) -> None:
-    """Binary little-endian PLY (float32 positions and optional normals, uint32 faces)."""
+def write_ply(
+    path: Path,
+    positions: np.ndarray,
+    indices: np.ndarray,
+    normals: np.ndarray | None = None,
+    texcoords: np.ndarray | None = None,
+) -> None:
+    """Binary little-endian PLY (float32 positions, optional normals and
+    texture coordinates u, v, uint32 faces)."""
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(positions)}"]
     header += [f"property float {a}" for a in "xyz"]
     if normals is not None:
         header += [f"property float {a}" for a in ("nx", "ny", "nz")]
+    if texcoords is not None:
+        header += [f"property float {a}" for a in ("u", "v")]
     header += [f"element face {len(indices)}", "property list uchar uint vertex_indices", "end_header"]
     vertex = positions.astype("<f4")
     if normals is not None:
         vertex = np.hstack([vertex, normals.astype("<f4")])
+    if texcoords is not None:
+        vertex = np.hstack([vertex, texcoords.astype("<f4")])
     faces = np.zeros(len(indices), dtype=[("n", "u1"), ("i", "<u4", 3)])
     faces["n"] = 3
     faces["i"] = indices
@@ -571,14 +630,25 @@ def mitsuba_dict(
         # and emits by the geometric normal.
         smooth = m.kind == "diffuse" and mesh.normals is not None and max(m.emission) <= 0.0
         ply = mesh_folder / f"mesh{k:03d}.ply"
-        write_ply(ply, mesh.positions * scale, mesh.indices, mesh.normals if smooth else None)
+        texcoords = mesh.texcoords if m.texture is not None else None
+        write_ply(ply, mesh.positions * scale, mesh.indices, mesh.normals if smooth else None, texcoords)
         shape: dict = {"type": "ply", "filename": str(ply.resolve()), "face_normals": not smooth}
         if mask is not None:
             shape["bsdf"] = black
             if mesh.name in mask:
                 shape["emitter"] = {"type": "area", "radiance": _rgb_dict((1, 1, 1))}
         else:
-            if m.kind == "diffuse":
+            if m.kind == "diffuse" and m.texture is not None:
+                image = mesh_folder / f"texture{k:03d}.png"
+                image.write_bytes(m.texture.encoded)
+                reflectance = {
+                    "type": "bitmap",
+                    "filename": str(image.resolve()),
+                    "filter_type": "nearest" if m.texture.nearest else "bilinear",
+                    "wrap_mode": m.texture.wrap,
+                }
+                shape["bsdf"] = {"type": "diffuse", "reflectance": reflectance}
+            elif m.kind == "diffuse":
                 shape["bsdf"] = {"type": "diffuse", "reflectance": _rgb_dict(m.albedo)}
             elif m.kind == "dielectric":
                 shape["bsdf"] = {"type": "dielectric", "int_ior": float(m.eta), "ext_ior": 1.0}

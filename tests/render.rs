@@ -398,6 +398,26 @@ fn block_means(pixels: &[Vec3], width: usize, height: usize, block: usize) -> Ve
     out
 }
 
+/// Asserts that every 12 x 12 block mean of `pixels` lies within 5 standard
+/// errors (from the block's own pixels) plus 2% of `expected`'s; returns the
+/// worst block's share of its tolerance.
+fn assert_blocks_match(pixels: &[Vec3], expected: &[Vec3], width: u32, height: u32, what: &str) -> f64 {
+    let got = block_means(pixels, width as usize, height as usize, 12);
+    let want = block_means(expected, width as usize, height as usize, 12);
+    let mut worst: f64 = 0.0;
+    for (i, (&(g, se), &(r, _))) in got.iter().zip(&want).enumerate() {
+        let tolerance = 5.0 * se + 0.02 * r;
+        worst = worst.max((g - r).abs() / tolerance.max(1e-9));
+        assert!(
+            (g - r).abs() <= tolerance,
+            "{what}: block {} channel {}: {g} vs reference {r} (tolerance {tolerance})",
+            i / 3,
+            i % 3
+        );
+    }
+    worst
+}
+
 /// The tiny scene per method at 32 spp against stored 512-spp references
 /// (tests/reference, made by the command in its README). Tolerance per 12 x 12
 /// block and channel: 5 standard errors of the block mean (the spread of its
@@ -418,21 +438,31 @@ fn tiny_scene_matches_stored_references() {
         o.height = height;
         o.seed = 9;
         let (pixels, _) = render(&scene, o);
-        let got = block_means(&pixels, width as usize, height as usize, 12);
-        let want = block_means(&expected, width as usize, height as usize, 12);
-        let mut worst: f64 = 0.0;
-        for (i, (&(g, se), &(r, _))) in got.iter().zip(&want).enumerate() {
-            let tolerance = 5.0 * se + 0.02 * r;
-            worst = worst.max((g - r).abs() / tolerance.max(1e-9));
-            assert!(
-                (g - r).abs() <= tolerance,
-                "{method}: block {} channel {}: {g} vs reference {r} (tolerance {tolerance})",
-                i / 3,
-                i % 3
-            );
-        }
+        let worst = assert_blocks_match(&pixels, &expected, width, height, method.name());
         eprintln!("{method}: worst block at {worst:.2} of its tolerance");
     }
+}
+
+/// A textured Lambertian floor (nearest-filtered, repeating checker) and a
+/// clay box under an area light, at 64 spp, against Mitsuba 3's render of
+/// the same file at 1024 spp (tests/reference/textured-mitsuba.exr, made by
+/// bench/eval/textured_reference.py, which reads the texture through its own
+/// glTF reader): every 12 x 12 block within 5 standard errors plus 2%. A
+/// flipped v, a linear instead of an sRGB decode or a shifted texel centre
+/// each move blocks of the checker by far more.
+#[test]
+fn a_textured_scene_agrees_with_mitsuba() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let scene = sss::render::gltf_scene::load(&root.join("scenes/textured.gltf"), &Default::default()).unwrap();
+    let (width, height) = (160, 120);
+    let reference = root.join("tests/reference/textured-mitsuba.exr");
+    let (w, h, expected) = sss::render::film::read_exr(&reference).unwrap();
+    assert_eq!((w, h), (width, height), "{}", reference.display());
+    let mut o = options(Method::Volpath, 64, width);
+    o.height = height;
+    let (pixels, _) = render(&scene, o);
+    let worst = assert_blocks_match(&pixels, &expected, width, height, "textured against Mitsuba");
+    eprintln!("textured against Mitsuba: worst block at {worst:.2} of its tolerance");
 }
 
 /// Descriptor features beyond the model's training range are clamped (and

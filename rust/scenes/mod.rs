@@ -27,11 +27,35 @@ pub fn all() -> Result<Vec<(&'static str, SceneBuilder)>> {
         ("soap", soap()?),
         ("taper", taper()?),
         ("matrix", matrix()?),
+        ("textured", textured()?),
         ("gallery-metals", gallery_metals()?),
         ("gallery-rough", gallery_rough()?),
         ("gallery-textured", gallery_textured()?),
         ("gallery-viewer", gallery_viewer()?),
     ])
+}
+
+/// A checker-textured Lambertian floor and a clay box under the area light:
+/// the textured diffuse scene that Mitsuba renders as the reference
+/// (bench/eval/textured_reference.py).
+pub fn textured() -> Result<SceneBuilder> {
+    let mut scene = SceneBuilder::new();
+    let floor = scene.material("checker", &MaterialSpec::diffuse(Vec3::ONE));
+    let checker = two_tone(8, 8, |x, y| (x + y) % 2 == 0, [200, 190, 170], [60, 70, 90])?;
+    let checker = scene.texture(&checker, "image/png", true, 10497);
+    scene.base_color_texture(floor, checker);
+    floor_and_light_with(&mut scene, floor, Some(2.5))?;
+    let clay = scene.material("clay", &MaterialSpec::diffuse(Vec3::new(0.7, 0.3, 0.2)));
+    let half = Vec3::splat(0.06);
+    let cube = Shape::RoundedBox {
+        half_extents: half,
+        radius: 0.01,
+    }
+    .mesh(3)?;
+    scene.object("box", &cube, clay, on_floor(Vec3::new(0.05, 0.0, 0.0), half.y, 30.0));
+    scene.environment_constant(Vec3::splat(0.08));
+    overview_camera(&mut scene);
+    Ok(scene)
 }
 
 /// The gallery (docs/gallery.md): glTF's metallic-roughness material, four

@@ -3,6 +3,7 @@ loader's rules, and what write_gltf writes reads back the same."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -110,3 +111,23 @@ def test_only_the_lambertian_metallic_roughness_case_is_translated(repo_root, tm
             ms._material(m, 0)
     scene = ms.read_gltf(repo_root / "scenes" / "default.gltf")
     assert {m.material.kind for m in scene.meshes} >= {"diffuse", "subsurface"}
+
+
+def test_reads_a_diffuse_texture_and_its_texcoords(repo_root, tmp_path):
+    """The textured scene's checker reaches Mitsuba as the file has it: the
+    PNG's bytes, nearest filtering, repeat, and TEXCOORD_0 on the floor; a
+    texture through another uv set is refused by name."""
+    scene = ms.read_gltf(repo_root / "scenes" / "textured.gltf")
+    floor = scene.mesh("floor/floor")
+    texture = floor.material.texture
+    assert texture is not None and texture.encoded.startswith(b"\x89PNG")
+    assert texture.nearest and texture.wrap == "repeat"
+    assert floor.texcoords is not None and floor.texcoords.shape == (len(floor.positions), 2)
+    assert scene.mesh("box/box").material.texture is None
+    gltf = json.loads((repo_root / "scenes" / "textured.gltf").read_text())
+    gltf["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["texCoord"] = 1
+    gltf["buffers"][0]["uri"] = str(repo_root / "scenes" / "textured.bin")
+    path = tmp_path / "texcoord1.gltf"
+    path.write_text(json.dumps(gltf))
+    with pytest.raises(ValueError, match="checker.*TEXCOORD_0"):
+        ms.read_gltf(path)
