@@ -157,8 +157,9 @@ fn a_textured_lambertian_in_a_furnace_shows_its_texture() {
     remove(&path);
 }
 
-/// The sampler, KHR_texture_transform (with its texCoord override) and the
-/// image formats are read as glTF defines them; WebP through
+/// The sampler, KHR_texture_transform (with its texCoord override, and on
+/// the normal texture too) and the image formats are read as glTF defines
+/// them; WebP through
 /// EXT_texture_webp without a fallback decodes to the PNG's texels, JPEG to
 /// within its compression error.
 #[test]
@@ -169,9 +170,17 @@ fn samplers_transforms_and_formats_load() {
         j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"] = json!({
             "KHR_texture_transform": { "offset": [0.5, 0.0], "rotation": std::f32::consts::FRAC_PI_2, "scale": [2.0, 1.0], "texCoord": 0 }
         });
+        // The normal texture's info is another type in the gltf crate: its
+        // transform is read from the raw extension.
+        j["materials"][0]["normalTexture"] = json!({
+            "index": 0,
+            "extensions": { "KHR_texture_transform": { "offset": [0.25, 0.0] } }
+        });
         j["extensionsUsed"] = json!(["KHR_texture_transform"]);
     });
     let scene = load(&path, &LoadOptions::default()).unwrap();
+    let (normal, _) = scene.materials[0].textures.normal.unwrap();
+    assert_eq!(normal.transform.transform_point2(Vec2::ZERO), Vec2::new(0.25, 0.0));
     let texture = scene.materials[0].textures.base_color.unwrap();
     assert_eq!(texture.sampler.wrap, [Wrap::MirroredRepeat, Wrap::Repeat]);
     assert_eq!(texture.sampler.filter, Filter::Bilinear);

@@ -1,5 +1,5 @@
 """Mitsuba 3's render of the textured diffuse scene, the reference that
-tests/textures.rs compares `render` with (issue 37, bar 3).
+tests/render.rs compares `render` with (issue 37, bar 3).
 
     python3 -m venv out/mitsuba-venv && out/mitsuba-venv/bin/pip install mitsuba==3.9.1
     out/mitsuba-venv/bin/python bench/eval/textured_reference.py [--spp 4096]

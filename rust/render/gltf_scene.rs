@@ -53,7 +53,7 @@ use glam::{Affine3A, Mat4, Vec2, Vec3, Vec4};
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::gltf_texture::Images;
+use super::gltf_texture::{Images, Transform};
 use super::metallic_roughness::MetallicRoughness;
 use super::scene::{
     Camera, Environment, Material, MaterialTextures, Object, PunctualLight, Scene, SubsurfaceMedium, Surface,
@@ -386,10 +386,17 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
         normal: match m.normal_texture() {
             Some(normal) if matches!(surface, Surface::Diffuse { .. } | Surface::Glossy(_)) => {
                 let what = format!("material '{name}': normalTexture");
-                Some((
-                    images.texture_at(&normal.texture(), normal.tex_coord(), None, Encoding::Linear, &what)?,
-                    normal.scale(),
-                ))
+                let transform = normal
+                    .extension_value("KHR_texture_transform")
+                    .map(Transform::from_json);
+                let texture = images.texture_at(
+                    &normal.texture(),
+                    normal.tex_coord(),
+                    transform,
+                    Encoding::Linear,
+                    &what,
+                )?;
+                Some((texture, normal.scale()))
             }
             _ => None,
         },

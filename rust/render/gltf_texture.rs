@@ -39,13 +39,13 @@ impl<'a> Images<'a> {
     /// The texture `info` names, as `what` (e.g. "material 'skin':
     /// baseColorTexture") reads it.
     pub fn texture(&mut self, info: &gltf::texture::Info, encoding: Encoding, what: &str) -> Result<TextureRef> {
-        self.texture_at(
-            &info.texture(),
-            info.tex_coord(),
-            info.texture_transform(),
-            encoding,
-            what,
-        )
+        let transform = info.texture_transform().map(|t| Transform {
+            offset: Vec2::from(t.offset()),
+            rotation: t.rotation(),
+            scale: Vec2::from(t.scale()),
+            tex_coord: t.tex_coord(),
+        });
+        self.texture_at(&info.texture(), info.tex_coord(), transform, encoding, what)
     }
 
     /// A texture named by a raw textureInfo (`{"index": n, "texCoord": k}`)
@@ -65,7 +65,11 @@ impl<'a> Images<'a> {
             .textures()
             .nth(index as usize)
             .ok_or_else(|| fail(&format!("texture {index} does not exist")))?;
-        self.texture_at(&texture, tex_coord, None, encoding, what)
+        let transform = info
+            .get("extensions")
+            .and_then(|e| e.get("KHR_texture_transform"))
+            .map(Transform::from_json);
+        self.texture_at(&texture, tex_coord, transform, encoding, what)
     }
 
     /// [`Self::texture`] from a texture, its texCoord and its transform
@@ -74,7 +78,7 @@ impl<'a> Images<'a> {
         &mut self,
         texture: &gltf::Texture,
         tex_coord: u32,
-        transform: Option<gltf::texture::TextureTransform>,
+        transform: Option<Transform>,
         encoding: Encoding,
         what: &str,
     ) -> Result<TextureRef> {
@@ -109,8 +113,8 @@ impl<'a> Images<'a> {
         };
         let (texcoord, transform) = match transform {
             Some(t) => (
-                t.tex_coord().unwrap_or(tex_coord),
-                texture_transform(Vec2::from(t.offset()), t.rotation(), Vec2::from(t.scale())),
+                t.tex_coord.unwrap_or(tex_coord),
+                texture_transform(t.offset, t.rotation, t.scale),
             ),
             None => (tex_coord, glam::Affine2::IDENTITY),
         };
@@ -127,6 +131,40 @@ impl<'a> Images<'a> {
             texcoord: texcoord as usize,
             transform,
         })
+    }
+}
+
+/// KHR_texture_transform's fields.
+pub struct Transform {
+    pub offset: Vec2,
+    pub rotation: f32,
+    pub scale: Vec2,
+    /// The texCoord set that replaces the textureInfo's.
+    pub tex_coord: Option<u32>,
+}
+
+impl Transform {
+    /// From the raw KHR_texture_transform object of a textureInfo that the
+    /// gltf crate does not parse (the normal texture's, an extension's), with
+    /// glTF's defaults.
+    pub fn from_json(t: &Value) -> Transform {
+        let pair = |key: &str, default: f32| {
+            t.get(key)
+                .and_then(Value::as_array)
+                .filter(|a| a.len() == 2)
+                .map_or(Vec2::splat(default), |a| {
+                    Vec2::new(
+                        a[0].as_f64().unwrap_or(f64::NAN) as f32,
+                        a[1].as_f64().unwrap_or(f64::NAN) as f32,
+                    )
+                })
+        };
+        Transform {
+            offset: pair("offset", 0.0),
+            rotation: t.get("rotation").and_then(Value::as_f64).unwrap_or(0.0) as f32,
+            scale: pair("scale", 1.0),
+            tex_coord: t.get("texCoord").and_then(Value::as_u64).map(|k| k as u32),
+        }
     }
 }
 

@@ -130,7 +130,7 @@ pub fn gallery_textured() -> Result<SceneBuilder> {
     let checker = two_tone(8, 8, |x, y| (x + y) % 2 == 0, [200, 190, 170], [60, 70, 90])?;
     let checker = scene.texture(&checker, "image/png", true, 10497);
     scene.base_color_texture(floor_material, checker);
-    // The checker repeats every 0.2 units.
+    // The 8 x 8 checker repeats every 0.4 units: squares 0.05 across.
     floor_and_light_with(&mut scene, floor_material, Some(2.5))?;
     let wax = scene.material(
         "striped-wax",
