@@ -2,10 +2,11 @@
 //! hierarchy in world space, one [`Object`] per triangle primitive instance.
 //!
 //! Materials, one per glTF material (primitives without one get a grey diffuse
-//! of albedo 0.8). A material's `baseColorTexture` (sRGB) and `COLOR_0`
-//! scale its base colour ([`super::gltf_texture`]), or an SSS material's
-//! multiple-scattering colour at each entry (not glass's); other textures
-//! are left out, with a warning that names each:
+//! of albedo 0.8). Textures ([`super::gltf_texture`]): `baseColorTexture`
+//! (sRGB) and `COLOR_0` scale the base colour, or an SSS material's
+//! multiple-scattering colour at each entry (not glass's);
+//! `metallicRoughnessTexture`, `normalTexture` and `emissiveTexture` do what
+//! glTF says; every other texture is left out, with a warning that names it:
 //!
 //! * emission = `emissiveFactor` x `KHR_materials_emissive_strength` (default 1).
 //! * **Subsurface** when the material has `KHR_materials_volume_scatter` (read
@@ -331,7 +332,7 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
             roughness,
         }
     } else {
-        let brdf = metallic_roughness(m, ior, &fail)?;
+        let brdf = metallic_roughness(m, ior, roughness, &fail)?;
         if brdf.is_lambertian() {
             Surface::Diffuse {
                 albedo: brdf.base_color(),
@@ -402,14 +403,14 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
         },
     };
     let multiscatter_name = format!("KHR_materials_volume_scatter.{MULTISCATTER_TEXTURE}");
-    let mut read: Vec<&str> = textures.iter().map(|(name, _)| name).collect();
+    let mut read_names: Vec<&str> = textures.iter().map(|(name, _)| name).collect();
     if multiscatter.is_some() {
-        read.retain(|&t| t != "baseColorTexture");
-        read.push(&multiscatter_name);
+        read_names.retain(|&t| t != "baseColorTexture");
+        read_names.push(&multiscatter_name);
     }
     let ignored: Vec<String> = ignored_textures(m)
         .into_iter()
-        .filter(|t| !read.contains(&t.as_str()))
+        .filter(|t| !read_names.contains(&t.as_str()))
         .collect();
     // Rasterisers' stand-ins for what a path tracer computes.
     let (unneeded, ignored): (Vec<String>, Vec<String>) = ignored
@@ -438,8 +439,14 @@ fn material(path: &Path, m: &gltf::Material, images: &mut Images) -> Result<Mate
     })
 }
 
-/// The core material's factors, checked against their ranges.
-fn metallic_roughness(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Error) -> Result<MetallicRoughness> {
+/// The core material's factors, checked against their ranges (`roughness`
+/// already was).
+fn metallic_roughness(
+    m: &gltf::Material,
+    ior: f32,
+    roughness: f32,
+    fail: &dyn Fn(String) -> Error,
+) -> Result<MetallicRoughness> {
     let pbr = m.pbr_metallic_roughness();
     let base = Vec3::from_slice(&pbr.base_color_factor()[..3]);
     if !(base.is_finite() && base.min_element() >= 0.0 && base.max_element() <= 1.0) {
@@ -453,7 +460,6 @@ fn metallic_roughness(m: &gltf::Material, ior: f32, fail: &dyn Fn(String) -> Err
         }
     };
     let metallic = unit("metallicFactor", pbr.metallic_factor())?;
-    let roughness = unit("roughnessFactor", pbr.roughness_factor())?;
     let (specular, color) = m.specular().map_or((1.0, Vec3::ONE), |s| {
         (s.specular_factor(), Vec3::from(s.specular_color_factor()))
     });

@@ -12,13 +12,14 @@
 //!   `sss trace`); the path leaves along the walk's own refracted direction.
 //! - `volpath-diffuse` (PT [diffuse]): the same walk, with the exit direction
 //!   replaced by the Fresnel-weighted diffuse lobe S_d.
+//! - `volpath-poly` (PT [poly]): the walk inside the local polynomial, the
+//!   model's own training target, then the same projection as `learned`.
 //!
 //! A rough boundary (glTF roughnessFactor > 0) is the same GGX interface for
 //! all of them: at the entry (the integrator), at every internal reflection of
 //! a walk, and in the exit lobe S_d, whose shape becomes the rough interface's
-//! transmittance.
-//! - `volpath-poly` (PT [poly]): the walk inside the local polynomial, the
-//!   model's own training target, then the same projection as `learned`.
+//! transmittance. A textured albedo changes each query's medium
+//! ([`Subsurface::entry_medium`]).
 //!
 //! Every query is resolved in one batch per bounce of the wavefront, so the
 //! model runs on large batches and the walks spread over all threads.
@@ -44,7 +45,7 @@ use crate::error::{Error, Result};
 use crate::geometry::{Bvh, Clearance, TriangleMesh};
 use crate::inference::ask::{self, Ask};
 use crate::inference::BssrdfModel;
-use crate::medium::{albedo_from_multiscatter, effective_albedo, multiscatter_from_albedo, reduced_albedo, Medium};
+use crate::medium::{albedo_from_multiscatter, multiscatter_from_albedo, Medium};
 use crate::volpath::walk::{WalkMedium, MAX_BOUNCES};
 use crate::volpath::{trace_path, Interface, MeshBoundary, PathOutcome, PolyBoundary};
 
@@ -600,6 +601,12 @@ impl Subsurface {
         }
     }
 
+    /// The channel's medium with the albedo at the query's entry.
+    fn entry_medium(&self, q: &Query) -> Medium {
+        let walk = &self.channel(q).1.walk;
+        Medium::new(walk.sigma_t, q.albedo, walk.g).expect("a valid channel, an albedo in [0, 1]")
+    }
+
     /// The query's kernel: its step on the ladder and its sigma_n (scene
     /// units), the channel's own unless a texture changed the albedo.
     fn kernel(&self, q: &Query) -> (i32, f64) {
@@ -607,8 +614,7 @@ impl Subsurface {
         if q.albedo == channel.walk.albedo {
             return (0, channel.sigma_n);
         }
-        let m =
-            Medium::new(channel.walk.sigma_t, q.albedo, channel.walk.g).expect("a valid channel, an albedo in [0, 1]");
+        let m = self.entry_medium(q);
         let step = ((m.sigma_n() / channel.sigma_n).ln() / KERNEL_LADDER.ln()).round() as i32;
         (step, channel.sigma_n * KERNEL_LADDER.powi(step))
     }
@@ -707,9 +713,10 @@ impl Subsurface {
             .par_iter_mut()
             .zip(locals)
             .map(|(q, Local { poly, .. })| {
-                let mut material = self.channel(q).1.material_features;
-                if q.albedo != self.channel(q).1.walk.albedo {
-                    material[0] = effective_albedo(reduced_albedo(q.albedo, self.channel(q).1.walk.g)) as f32;
+                let channel = self.channel(q).1;
+                let mut material = channel.material_features;
+                if q.albedo != channel.walk.albedo {
+                    material[0] = self.entry_medium(q).effective_albedo() as f32;
                 }
                 Ask::draw(*poly, material, &mut q.rng)
             })
