@@ -39,12 +39,7 @@ impl<'a> Images<'a> {
     /// The texture `info` names, as `what` (e.g. "material 'skin':
     /// baseColorTexture") reads it.
     pub fn texture(&mut self, info: &gltf::texture::Info, encoding: Encoding, what: &str) -> Result<TextureRef> {
-        let transform = info.texture_transform().map(|t| Transform {
-            offset: Vec2::from(t.offset()),
-            rotation: t.rotation(),
-            scale: Vec2::from(t.scale()),
-            tex_coord: t.tex_coord(),
-        });
+        let transform = info.extension_value("KHR_texture_transform").map(Transform::from_json);
         self.texture_at(&info.texture(), info.tex_coord(), transform, encoding, what)
     }
 
@@ -144,9 +139,9 @@ pub struct Transform {
 }
 
 impl Transform {
-    /// From the raw KHR_texture_transform object of a textureInfo that the
-    /// gltf crate does not parse (the normal texture's, an extension's), with
-    /// glTF's defaults.
+    /// From a textureInfo's KHR_texture_transform object, with glTF's
+    /// defaults. Read as JSON for every kind of textureInfo (the core ones,
+    /// the normal texture's, an extension's), so one parser serves all.
     pub fn from_json(t: &Value) -> Transform {
         let pair = |key: &str, default: f32| {
             t.get(key)
