@@ -342,7 +342,8 @@ impl Lights {
 mod tests {
     use super::*;
     use crate::geometry::TriangleMesh;
-    use crate::render::scene::{Camera, Material, Object, Surface};
+    use crate::render::scene::{Camera, Material, MaterialTextures, Object, Surface, VertexAttributes};
+    use crate::render::texture::{Encoding, Filter, Image, Sampler, TextureRef, Wrap};
 
     fn halton(i: u32, base: u32) -> f32 {
         let (mut f, mut r, mut i) = (1.0, 0.0, i);
@@ -383,23 +384,17 @@ mod tests {
         }
     }
 
-    /// An emissive quad: the density of a light sample equals what
-    /// `triangle_pdf` reports for the same point, as MIS needs.
-    #[test]
-    fn area_light_sample_and_pdf_agree() {
-        let quad = TriangleMesh::new(
-            "quad",
-            vec![
-                Vec3::new(-1.0, 2.0, -1.0),
-                Vec3::new(1.0, 2.0, -1.0),
-                Vec3::new(1.0, 2.0, 1.0),
-                Vec3::new(-1.0, 2.0, 1.0),
-            ],
-            vec![[0, 1, 2], [0, 2, 3]],
-            None,
-        )
-        .unwrap();
-        let scene = Scene {
+    /// A quad at y = 2 facing down, emitting radiance 3 (times `textures`'
+    /// emissive texture over `images`, read through TEXCOORD_0 = `uv`).
+    fn lamp(textures: MaterialTextures, uv: Vec<Vec2>, images: Vec<Image>) -> Scene {
+        let positions = vec![
+            Vec3::new(-1.0, 2.0, -1.0),
+            Vec3::new(1.0, 2.0, -1.0),
+            Vec3::new(1.0, 2.0, 1.0),
+            Vec3::new(-1.0, 2.0, 1.0),
+        ];
+        let quad = TriangleMesh::new("quad", positions, vec![[0, 1, 2], [0, 2, 3]], None).unwrap();
+        Scene {
             source: "quad".into(),
             camera: Camera {
                 world_from_camera: glam::Affine3A::IDENTITY,
@@ -410,18 +405,28 @@ mod tests {
                 name: "quad".into(),
                 mesh: quad,
                 material: 0,
-                attributes: Default::default(),
+                attributes: VertexAttributes {
+                    texcoords: vec![uv],
+                    ..Default::default()
+                },
             }],
             materials: vec![Material {
                 name: "lamp".into(),
                 emission: Vec3::splat(3.0),
                 surface: Surface::Diffuse { albedo: Vec3::ZERO },
-                textures: Default::default(),
+                textures,
             }],
             environment: None,
             punctual_lights: Vec::new(),
-            images: Vec::new(),
-        };
+            images,
+        }
+    }
+
+    /// An emissive quad: the density of a light sample equals what
+    /// `triangle_pdf` reports for the same point, as MIS needs.
+    #[test]
+    fn area_light_sample_and_pdf_agree() {
+        let scene = lamp(MaterialTextures::default(), Vec::new(), Vec::new());
         let geometry = SceneGeometry::new(&scene);
         let lights = Lights::new(&scene, &geometry);
         let from = Vec3::new(0.3, 0.0, 0.2);
@@ -442,19 +447,6 @@ mod tests {
     /// below a half-bright quad is the one a quadrature over the quad gives.
     #[test]
     fn textured_emitters_are_sampled_with_their_texture() {
-        use crate::render::scene::{MaterialTextures, VertexAttributes};
-        use crate::render::texture::{Encoding, Filter, Image, Sampler, TextureRef, Wrap};
-        let positions = vec![
-            Vec3::new(-1.0, 2.0, -1.0),
-            Vec3::new(1.0, 2.0, -1.0),
-            Vec3::new(1.0, 2.0, 1.0),
-            Vec3::new(-1.0, 2.0, 1.0),
-        ];
-        let uv = positions
-            .iter()
-            .map(|p| Vec2::new(0.5 + 0.5 * p.x, 0.5 + 0.5 * p.z))
-            .collect();
-        let quad = TriangleMesh::new("quad", positions, vec![[0, 1, 2], [0, 2, 3]], None).unwrap();
         let texture = TextureRef {
             image: 0,
             sampler: Sampler {
@@ -465,41 +457,22 @@ mod tests {
             texcoord: 0,
             transform: glam::Affine2::IDENTITY,
         };
-        let scene = Scene {
-            source: "quad".into(),
-            camera: Camera {
-                world_from_camera: glam::Affine3A::IDENTITY,
-                yfov: 1.0,
-                aspect_ratio: None,
-            },
-            objects: vec![Object {
-                name: "quad".into(),
-                mesh: quad,
-                material: 0,
-                attributes: VertexAttributes {
-                    texcoords: vec![uv],
-                    ..Default::default()
-                },
-            }],
-            materials: vec![Material {
-                name: "lamp".into(),
-                emission: Vec3::splat(3.0),
-                surface: Surface::Diffuse { albedo: Vec3::ZERO },
-                textures: MaterialTextures {
-                    emissive: Some(texture),
-                    ..Default::default()
-                },
-            }],
-            environment: None,
-            punctual_lights: Vec::new(),
-            // x < 0 emits fully, x > 0 a fifth.
-            images: vec![Image {
-                name: "halves".into(),
-                width: 2,
-                height: 1,
-                texels: vec![[255; 4], [51, 51, 51, 255]],
-            }],
+        let textures = MaterialTextures {
+            emissive: Some(texture),
+            ..Default::default()
         };
+        // u = (x + 1) / 2 over the quad's corners (in the order of `lamp`).
+        let uv = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+            .map(Vec2::from)
+            .to_vec();
+        // x < 0 emits fully, x > 0 a fifth.
+        let halves = Image {
+            name: "halves".into(),
+            width: 2,
+            height: 1,
+            texels: vec![[255; 4], [51, 51, 51, 255]],
+        };
+        let scene = lamp(textures, uv, vec![halves]);
         let geometry = SceneGeometry::new(&scene);
         let lights = Lights::new(&scene, &geometry);
         let from = Vec3::new(0.5, 0.0, 0.2);
