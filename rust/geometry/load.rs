@@ -382,7 +382,8 @@ pub fn world_triangles(
     let colors: Option<Vec<Vec4>> = reader
         .read_colors(0)
         .map(|c| c.into_rgba_f32().map(Vec4::from).collect());
-    // A mirroring transform flips the bitangent w n x t with the normal.
+    // A mirroring transform flips the winding (so that outward stays
+    // outward) and the bitangent w n x t with the normal.
     let mirrored = world_from_node.determinant() < 0.0;
     let tangents: Option<Vec<Vec4>> = reader.read_tangents().map(|t| {
         t.map(|[x, y, z, w]| {
@@ -408,10 +409,15 @@ pub fn world_triangles(
     if let Some(c) = colors.iter().flatten().find(|c| !c.is_finite()) {
         return Err(Error::file(path, format!("{mesh_name}: COLOR_0 holds {c}")));
     }
-    let flip = world_from_node.determinant() < 0.0;
     let indices = local
         .chunks_exact(3)
-        .map(|t| if flip { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] })
+        .map(|t| {
+            if mirrored {
+                [t[0], t[2], t[1]]
+            } else {
+                [t[0], t[1], t[2]]
+            }
+        })
         .collect();
     Ok(WorldTriangles {
         positions,
