@@ -535,7 +535,8 @@ fn render_cli_refuses_bad_input() {
 
 /// `render` takes its model from the binary, so it renders the learned
 /// method from a folder that holds no `models/`; `--model` still overrides
-/// it, and a folder without a model is named in the error.
+/// it, and a folder without a model is named in the error. `--out` names
+/// the images as given, dots and all.
 #[test]
 fn render_finds_its_model_from_any_folder() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -556,6 +557,20 @@ fn render_finds_its_model_from_any_folder() {
     assert!(folder.join("image.exr").is_file());
     let out = run(&["--model", root.join("models").to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // A dot in the name is part of it; a trailing .exr is the format's.
+    for (name, written) in [("cell-0.25", "cell-0.25"), ("named.exr", "named")] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_render"))
+            .current_dir(&folder)
+            .arg(&scene)
+            .args(["--sss", "volpath", "--spp", "1", "--res", "8", "6", "--out", name])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        for extension in ["exr", "png"] {
+            let path = folder.join(format!("{written}.{extension}"));
+            assert!(path.is_file(), "--out {name} did not write {}", path.display());
+        }
+    }
     let out = run(&["--model", "no-such-model"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -175,10 +175,9 @@ fn run(cli: Cli) -> Result<()> {
     }
     let out = cli.out.unwrap_or_else(|| {
         let stem = cli.scene.file_stem().unwrap_or_default();
-        Path::new("out").join(stem).with_extension("exr")
+        Path::new("out").join(stem)
     });
-    let exr = out.with_extension("exr");
-    let png = out.with_extension("png");
+    let (exr, png) = image_paths(&out);
     film.write_exr(&exr)?;
     film.write_png(&png)?;
     if cli.json {
@@ -220,4 +219,20 @@ fn run(cli: Cli) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// PATH.exr and PATH.png for `--out PATH`: a trailing .exr or .png is dropped
+/// first, and any other dot belongs to the name (`--out cell-0.25` writes
+/// cell-0.25.exr, not cell-0.exr).
+fn image_paths(out: &Path) -> (PathBuf, PathBuf) {
+    let base = match out.extension().and_then(|e| e.to_str()) {
+        Some("exr" | "png") => out.with_extension(""),
+        _ => out.to_path_buf(),
+    };
+    let with = |extension: &str| {
+        let mut name = base.clone().into_os_string();
+        name.push(extension);
+        PathBuf::from(name)
+    };
+    (with(".exr"), with(".png"))
 }
