@@ -388,6 +388,7 @@ fn needles_and_extreme_kernels_stay_finite() {
     for sigma_n in [1e-7, 1e-3, 0.1, 1e3] {
         let d = VertexDescriptors::precompute(&needle, sigma_n, &FitOptions::PAPER, 2).unwrap();
         assert!(d.coeffs.iter().flatten().all(|c| c.is_finite()), "sigma_n = {sigma_n}");
-        assert!(d.stats.mean_abs_value.is_finite() && d.stats.mean_normal_angle.is_finite());
+        let quality = d.stats.quality.expect("the per-vertex precompute measures its fits");
+        assert!(quality.mean_abs_value.is_finite() && quality.mean_normal_angle.is_finite());
     }
 }

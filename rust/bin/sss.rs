@@ -338,14 +338,16 @@ fn fit(args: &FitArgs) -> Result<()> {
         s.seconds,
         s.fits as f64 / s.seconds
     );
-    println!(
-        "mean |P|         {:.3e} sigma_n (kernel-weighted, at the sampled points)",
-        s.mean_abs_value
-    );
-    println!(
-        "mean angle       {:.3} degrees between grad P and the normal (kernel-weighted)",
-        s.mean_normal_angle
-    );
+    if let Some(quality) = s.quality {
+        println!(
+            "mean |P|         {:.3e} sigma_n (kernel-weighted, at the sampled points)",
+            quality.mean_abs_value
+        );
+        println!(
+            "mean angle       {:.3} degrees between grad P and the normal (kernel-weighted)",
+            quality.mean_normal_angle
+        );
+    }
     println!(
         "sparse kernels   {} vertices with < 20 points in the kernel",
         s.sparse_fits

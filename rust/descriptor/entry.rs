@@ -13,8 +13,8 @@
 //! normal (the two faces of a sheet thinner than a cell share no fit). The
 //! first entry of a batch to reach a cell is fitted; every entry in the cell
 //! takes that fit re-centred on itself ([`Cubic::translated`]), at most
-//! 0.43 sigma_n away, well inside the kernel. Only cells that queries reach
-//! are fitted, so nothing is precomputed but the point cloud.
+//! 0.87 sigma_n away, inside the kernel. Only cells that queries reach are
+//! fitted, so nothing is precomputed but the point cloud.
 
 use std::collections::{HashMap, HashSet};
 use std::sync::{Mutex, RwLock};
@@ -30,8 +30,11 @@ use crate::error::Result;
 use crate::geometry::TriangleMesh;
 
 /// Side of a cell in units of sigma_n: the largest re-centring, half the cell's
-/// diagonal, is 0.43 sigma_n.
-pub const CELL_SIGMA_N: f64 = 0.25;
+/// diagonal, is 0.87 sigma_n. Against cells of sigma_n / 4, the four
+/// evaluation scenes at 256 spp moved by 0.1-0.4% (relative L2) and their bias
+/// against volpath not at all, for a third as many fits; cells of sigma_n
+/// moved soap by 1.1%.
+pub const CELL_SIGMA_N: f64 = 0.5;
 
 /// A cell of space and the octant of the outward normal.
 type CellKey = ([i64; 3], u8);

@@ -199,13 +199,34 @@ pub struct Fit {
     /// Sampled points inside the kernel cut-off. Below 20 the local data alone
     /// cannot determine a cubic and the regularisers decide the rest.
     pub kernel_points: usize,
-    /// Kernel-weighted mean |P(b_i')| over those points (0 for a perfect fit), in sigma_n.
-    pub mean_abs_value: f64,
-    /// Kernel-weighted mean angle between grad P(b_i') and n_i, in degrees.
-    pub mean_normal_angle: f64,
     /// max/min pivot of the LDL^T factorisation: a cheap lower bound on the
     /// condition number of the normal equations.
     pub pivot_ratio: f64,
+}
+
+/// How closely a fit follows the sampled points of its kernel. A second pass
+/// over the kernel, so only the per-vertex precompute reports it: it cost a
+/// fifth of every entry fit in a render that never read it.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FitQuality {
+    /// Kernel-weighted mean |P(b_i')| over the kernel's points (0 for a perfect fit), in sigma_n.
+    pub mean_abs_value: f64,
+    /// Kernel-weighted mean angle between grad P(b_i') and n_i, in degrees.
+    pub mean_normal_angle: f64,
+}
+
+/// The kernel's points of the cloud around x, radius `cutoff` sigma_n.
+fn kernel(cloud: &PointCloud, x: DVec3, sigma_n: f64, options: &FitOptions) -> Vec<usize> {
+    let radius = options.cutoff * sigma_n;
+    cloud
+        .tree
+        .query(&x.to_array())
+        .within::<SquaredEuclidean<f64>>(radius * radius)
+        .unsorted()
+        .execute()
+        .iter()
+        .map(|n| n.item as usize)
+        .collect()
 }
 
 /// Fits P around `x` (scene units) with kernel size `sigma_n`; `local_from_world`
@@ -216,45 +237,59 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
     }
     let inv_sigma = 1.0 / sigma_n;
     let scaled = |b: DVec3| local_from_world * ((b - x) * inv_sigma);
-    let radius = options.cutoff * sigma_n;
-    let neighbours = cloud
-        .tree
-        .query(&x.to_array())
-        .within::<SquaredEuclidean<f64>>(radius * radius)
-        .unsorted()
-        .execute();
+    let neighbours = kernel(cloud, x, sigma_n, options);
     if neighbours.is_empty() {
         return Ok(planar_fit(cloud, x, local_from_world));
     }
     let stride = neighbours.len().div_ceil(MAX_KERNEL_POINTS);
-    let read = || neighbours.iter().step_by(stride);
-    let scale = neighbours.len() as f64 / read().count() as f64;
+    let read = neighbours.iter().step_by(stride);
+    let scale = neighbours.len() as f64 / read.len() as f64;
 
-    let mut normal = NormalEquations::default();
-    for n in read() {
-        let i = n.item as usize;
+    let kernel_rows = read.map(|&i| {
         let b = scaled(DVec3::from(cloud.points[i]));
-        let w = scale * (-0.5 * b.length_squared()).exp();
-        normal.add(b, local_from_world * cloud.normals[i], w);
-    }
-    for &(p, n) in &cloud.global {
+        (
+            b,
+            local_from_world * cloud.normals[i],
+            scale * (-0.5 * b.length_squared()).exp(),
+        )
+    });
+    let global_rows = cloud.global.iter().map(|&(p, n)| {
         let b = scaled(p);
-        normal.add(b, local_from_world * n, options.global_weight * leverage(b));
-    }
+        (b, local_from_world * n, options.global_weight * leverage(b))
+    });
+    let rows: Vec<_> = kernel_rows.chain(global_rows).collect();
+    let normal = NormalEquations::sum(&rows);
+    let (mut a, rhs) = normal.lower_triangle();
     // mu |c|^2 on the quadratic and cubic terms: unknown j is coefficient j + 1.
-    for j in 3..N {
-        normal.a[j][j] += options.ridge;
+    for (j, row) in a.iter_mut().enumerate().skip(3) {
+        row[j] += options.ridge;
     }
-    let (solution, pivot_ratio) = solve_ldlt(normal.a, normal.rhs)
+    let (solution, pivot_ratio) = solve_ldlt(a, rhs)
         .ok_or_else(|| Error::Other(format!("descriptor fit at {x}: normal equations are singular")))?;
     let mut c = [0.0; N_COEFFS];
     c[1..].copy_from_slice(&solution);
-    let poly = Cubic(c);
+    Ok(Fit {
+        poly: Cubic(c),
+        kernel_points: neighbours.len(),
+        pivot_ratio,
+    })
+}
 
+/// The kernel-weighted misfit of `poly` (a fit at x, as [`fit`] returns it) to
+/// the cloud's points and normals; zero for a kernel with no points.
+pub fn fit_quality(
+    cloud: &PointCloud,
+    x: DVec3,
+    sigma_n: f64,
+    local_from_world: DMat3,
+    options: &FitOptions,
+    poly: &Cubic,
+) -> FitQuality {
+    let neighbours = kernel(cloud, x, sigma_n, options);
+    let stride = neighbours.len().div_ceil(MAX_KERNEL_POINTS).max(1);
     let (mut weight, mut value, mut angle) = (0.0, 0.0, 0.0);
-    for n in read() {
-        let i = n.item as usize;
-        let b = scaled(DVec3::from(cloud.points[i]));
+    for &i in neighbours.iter().step_by(stride) {
+        let b = local_from_world * ((DVec3::from(cloud.points[i]) - x) * (1.0 / sigma_n));
         let w = (-0.5 * b.length_squared()).exp();
         weight += w;
         value += w * poly.eval(b).abs();
@@ -264,13 +299,10 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
             .to_degrees();
     }
     let mean = |s: f64| if weight > 0.0 { s / weight } else { 0.0 };
-    Ok(Fit {
-        poly,
-        kernel_points: neighbours.len(),
+    FitQuality {
         mean_abs_value: mean(value),
         mean_normal_angle: mean(angle),
-        pivot_ratio,
-    })
+    }
 }
 
 /// [`fit`], except where a capped cloud leaves the kernel fewer points than
@@ -312,8 +344,6 @@ fn planar_fit(cloud: &PointCloud, x: DVec3, local_from_world: DMat3) -> Fit {
     Fit {
         poly: Cubic::plane(local_from_world * cloud.normals[nearest.item as usize]),
         kernel_points: 0,
-        mean_abs_value: 0.0,
-        mean_normal_angle: 0.0,
         pivot_ratio: 1.0,
     }
 }
@@ -329,27 +359,53 @@ fn leverage(b: DVec3) -> f64 {
 }
 
 /// A = sum w (v v^T + sum_k g_k g_k^T), rhs = sum w sum_k g_k n_k over the 19
-/// unknowns, v the value row and g_k the gradient rows of one constraint point;
-/// A is symmetric and only its lower triangle is kept.
+/// unknowns, v the value row and g_k the gradient rows of one constraint point.
+///
+/// The products run over whole vectors of four: the value products in a
+/// 19 x 20 block (the last column padding), each gradient row on its own 10
+/// nonzero entries ([`GRADIENT_SUPPORT`]) in a 10 x 12 block, both up to the
+/// diagonal's vector, scattered into A once per fit. With AVX2 and FMA, that
+/// is a third of the scalar time per point that skipping zeros bought.
 struct NormalEquations {
-    a: [[f64; N]; N],
-    rhs: [f64; N],
+    value: [[f64; VALUE_WIDTH]; N],
+    gradient: [[[f64; SUPPORT_WIDTH]; SUPPORT]; 3],
+    rhs: [[f64; SUPPORT]; 3],
 }
+
+/// Nonzero entries of one gradient row: the monomials holding its variable.
+const SUPPORT: usize = 10;
+/// Vector width, and the rows padded to whole vectors.
+const LANES: usize = 4;
+const VALUE_WIDTH: usize = 20;
+const SUPPORT_WIDTH: usize = 12;
 
 impl Default for NormalEquations {
     fn default() -> Self {
         NormalEquations {
-            a: [[0.0; N]; N],
-            rhs: [0.0; N],
+            value: [[0.0; VALUE_WIDTH]; N],
+            gradient: [[[0.0; SUPPORT_WIDTH]; SUPPORT]; 3],
+            rhs: [[0.0; SUPPORT]; 3],
+        }
+    }
+}
+
+/// row[..] += w * x[..], over the vectors up to and including the one that
+/// holds `diagonal`. FMA: whether `mul_add` is an instruction here (without
+/// it, it is a slow library call).
+#[inline(always)]
+fn add_scaled_to_diagonal<const FMA: bool>(row: &mut [f64], x: &[f64], w: f64, diagonal: usize) {
+    let vectors = diagonal / LANES + 1;
+    for (a, x) in row.chunks_exact_mut(LANES).zip(x.chunks_exact(LANES)).take(vectors) {
+        for (a, &x) in a.iter_mut().zip(x) {
+            *a = if FMA { w.mul_add(x, *a) } else { *a + w * x };
         }
     }
 }
 
 /// Per axis, the unknowns (coefficient index - 1) whose derivative along it
 /// can be nonzero, in ascending order: the 10 monomials holding that variable.
-/// A gradient row is zero elsewhere, so its products need only these pairs.
-const GRADIENT_SUPPORT: [[usize; 10]; 3] = {
-    let mut table = [[0; 10]; 3];
+const GRADIENT_SUPPORT: [[usize; SUPPORT]; 3] = {
+    let mut table = [[0; SUPPORT]; 3];
     let mut axis = 0;
     while axis < 3 {
         let (mut k, mut n) = (1, 0);
@@ -366,32 +422,71 @@ const GRADIENT_SUPPORT: [[usize; 10]; 3] = {
 };
 
 impl NormalEquations {
-    #[inline]
-    fn add(&mut self, b: DVec3, n: DVec3, w: f64) {
+    /// The normal equations of constraint points (b', n', weight).
+    fn sum(rows: &[(DVec3, DVec3, f64)]) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { Self::sum_avx2(rows) };
+        }
+        Self::sum_generic::<false>(rows)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn sum_avx2(rows: &[(DVec3, DVec3, f64)]) -> Self {
+        Self::sum_generic::<true>(rows)
+    }
+
+    #[inline(always)]
+    fn sum_generic<const FMA: bool>(rows: &[(DVec3, DVec3, f64)]) -> Self {
+        let mut normal = NormalEquations::default();
+        for &(b, n, w) in rows {
+            normal.add::<FMA>(b, n, w);
+        }
+        normal
+    }
+
+    #[inline(always)]
+    fn add<const FMA: bool>(&mut self, b: DVec3, n: DVec3, w: f64) {
         let m = monomials(b);
         // Drop c_1: rows start at coefficient index 1. The value row's target is 0.
-        let value = &m[1..];
-        for i in 0..N {
-            let wi = w * value[i];
-            if wi == 0.0 {
-                continue;
-            }
-            // The lower triangle only: all that the solve reads.
-            for (a, &r) in self.a[i][..=i].iter_mut().zip(value) {
-                *a += wi * r;
-            }
+        let mut value = [0.0; VALUE_WIDTH];
+        value[..N].copy_from_slice(&m[1..]);
+        for (i, row) in self.value.iter_mut().enumerate() {
+            add_scaled_to_diagonal::<FMA>(row, &value, w * value[i], i);
         }
         let gradients = monomial_gradients(b);
-        for ((g, support), target) in gradients.iter().zip(&GRADIENT_SUPPORT).zip(n.to_array()) {
-            let row = &g[1..];
+        for axis in 0..3 {
+            let mut g = [0.0; SUPPORT_WIDTH];
+            for (g, &i) in g.iter_mut().zip(&GRADIENT_SUPPORT[axis]) {
+                *g = gradients[axis][i + 1];
+            }
+            let target = n[axis];
+            for (s, row) in self.gradient[axis].iter_mut().enumerate() {
+                let wg = w * g[s];
+                self.rhs[axis][s] += wg * target;
+                add_scaled_to_diagonal::<FMA>(row, &g, wg, s);
+            }
+        }
+    }
+
+    /// The lower triangle of A (all that the solve reads) and rhs.
+    fn lower_triangle(&self) -> ([[f64; N]; N], [f64; N]) {
+        let mut a = [[0.0; N]; N];
+        for (i, row) in a.iter_mut().enumerate() {
+            row[..=i].copy_from_slice(&self.value[i][..=i]);
+        }
+        let mut rhs = [0.0; N];
+        for (axis, support) in GRADIENT_SUPPORT.iter().enumerate() {
             for (s, &i) in support.iter().enumerate() {
-                let wi = w * row[i];
-                self.rhs[i] += wi * target;
-                for &j in &support[..=s] {
-                    self.a[i][j] += wi * row[j];
+                rhs[i] += self.rhs[axis][s];
+                for (t, &j) in support[..=s].iter().enumerate() {
+                    a[i][j] += self.gradient[axis][s][t];
                 }
             }
         }
+        (a, rhs)
     }
 }
 
@@ -441,28 +536,14 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    /// The sparse products of the gradient rows give exactly the dense
-    /// lower-triangle accumulation they replaced, bit for bit.
+    /// The blocked products, with FMA where the CPU has it and without, give
+    /// the dense lower-triangle accumulation of every row, to rounding.
     #[test]
-    fn sparse_normal_equations_match_the_dense_ones() {
-        fn dense(eq: &mut NormalEquations, b: DVec3, n: DVec3, w: f64) {
-            let m = monomials(b);
-            let [gx, gy, gz] = monomial_gradients(b);
-            for (row, target) in [&m[1..], &gx[1..], &gy[1..], &gz[1..]].iter().zip([0.0, n.x, n.y, n.z]) {
-                for i in 0..N {
-                    let wi = w * row[i];
-                    if wi == 0.0 {
-                        continue;
-                    }
-                    eq.rhs[i] += wi * target;
-                    for (a, &r) in eq.a[i][..=i].iter_mut().zip(row.iter()) {
-                        *a += wi * r;
-                    }
-                }
-            }
-        }
+    fn blocked_normal_equations_match_the_dense_ones() {
+        let mut a = [[0.0; N]; N];
+        let mut rhs = [0.0; N];
         let mut rng = Pcg64Mcg::seed_from_u64(8);
-        let (mut sparse, mut reference) = (NormalEquations::default(), NormalEquations::default());
+        let mut rows = Vec::new();
         for k in 0..500 {
             // Some points on the axes and at the origin, where monomials vanish exactly.
             let mut b = DVec3::new(rng.random(), rng.random(), rng.random()) * 6.0 - 3.0;
@@ -474,13 +555,39 @@ mod tests {
             }
             let n = DVec3::new(rng.random(), rng.random(), rng.random()).normalize();
             let w = rng.random::<f64>();
-            sparse.add(b, n, w);
-            dense(&mut reference, b, n, w);
+            rows.push((b, n, w));
+            let m = monomials(b);
+            let [gx, gy, gz] = monomial_gradients(b);
+            for (row, target) in [&m[1..], &gx[1..], &gy[1..], &gz[1..]].iter().zip([0.0, n.x, n.y, n.z]) {
+                for i in 0..N {
+                    rhs[i] += w * row[i] * target;
+                    for j in 0..=i {
+                        a[i][j] += w * row[i] * row[j];
+                    }
+                }
+            }
         }
-        for i in 0..N {
-            assert_eq!(sparse.rhs[i].to_bits(), reference.rhs[i].to_bits(), "rhs {i}");
-            for j in 0..=i {
-                assert_eq!(sparse.a[i][j].to_bits(), reference.a[i][j].to_bits(), "a[{i}][{j}]");
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * (1.0 + y.abs());
+        for blocked in [
+            NormalEquations::sum(&rows),
+            NormalEquations::sum_generic::<false>(&rows),
+        ] {
+            let (blocked_a, blocked_rhs) = blocked.lower_triangle();
+            for i in 0..N {
+                assert!(
+                    close(blocked_rhs[i], rhs[i]),
+                    "rhs {i}: {} vs {}",
+                    blocked_rhs[i],
+                    rhs[i]
+                );
+                for j in 0..=i {
+                    assert!(
+                        close(blocked_a[i][j], a[i][j]),
+                        "a[{i}][{j}]: {} vs {}",
+                        blocked_a[i][j],
+                        a[i][j]
+                    );
+                }
             }
         }
     }

@@ -13,7 +13,7 @@ pub mod precompute;
 pub mod project;
 
 pub use entry::EntryFits;
-pub use fit::{fit, smooth_point, Fit, FitOptions, PointCloud};
-pub use poly::{Cubic, FrameChange, MIRROR, N_COEFFS};
+pub use fit::{fit, fit_quality, smooth_point, Fit, FitOptions, FitQuality, PointCloud};
+pub use poly::{Cubic, MIRROR, N_COEFFS};
 pub use precompute::{frame_from_z, in_incident_frame, incident_frame, PrecomputeStats, VertexDescriptors};
 pub use project::{project, project_local};

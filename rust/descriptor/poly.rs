@@ -34,8 +34,8 @@ pub const EXPONENTS: [[u8; 3]; N_COEFFS] = [
 ];
 
 /// Coefficient index of x^a y^b z^c by [a][b][c]; u8::MAX past degree 3.
-/// A table, since the frame changes and translations of every query look
-/// indices up in their inner loops.
+/// A table, since the translations of every query look indices up in their
+/// inner loops.
 const INDEX: [[[u8; 4]; 4]; 4] = {
     let mut table = [[[u8::MAX; 4]; 4]; 4];
     let mut k = 0;
@@ -47,22 +47,58 @@ const INDEX: [[[u8; 4]; 4]; 4] = {
     table
 };
 
-/// For each monomial but the constant, (the monomial with the exponent of its
-/// first variable lowered, that variable): m_k = m_parent * variable.
-const PARENT: [(u8, u8); N_COEFFS] = {
-    let mut table = [(0, 0); N_COEFFS];
-    let mut k = 1;
+/// Coefficient index of the monomial q_i q_j, by [i][j] (axes 0-2).
+const PAIR: [[usize; 3]; 3] = {
+    let mut table = [[0; 3]; 3];
+    let mut i = 0;
+    while i < 3 {
+        let mut j = 0;
+        while j < 3 {
+            let mut e = [0u8; 3];
+            e[i] += 1;
+            e[j] += 1;
+            table[i][j] = INDEX[e[0] as usize][e[1] as usize][e[2] as usize] as usize;
+            j += 1;
+        }
+        i += 1;
+    }
+    table
+};
+
+/// Coefficient index of the monomial q_i q_j q_k, by [i][j][k].
+const TRIPLE: [[[usize; 3]; 3]; 3] = {
+    let mut table = [[[0; 3]; 3]; 3];
+    let mut i = 0;
+    while i < 3 {
+        let mut j = 0;
+        while j < 3 {
+            let mut k = 0;
+            while k < 3 {
+                let mut e = [0u8; 3];
+                e[i] += 1;
+                e[j] += 1;
+                e[k] += 1;
+                table[i][j][k] = INDEX[e[0] as usize][e[1] as usize][e[2] as usize] as usize;
+                k += 1;
+            }
+            j += 1;
+        }
+        i += 1;
+    }
+    table
+};
+
+/// Orderings of each monomial's variables, d! / (a! b! c!): how many entries
+/// of the symmetric tensor of its degree share its coefficient.
+const ORDERINGS: [f64; N_COEFFS] = {
+    const FACTORIAL: [u32; 4] = [1, 1, 2, 6];
+    let mut table = [0.0; N_COEFFS];
+    let mut k = 0;
     while k < N_COEFFS {
-        let mut e = EXPONENTS[k];
-        let axis = if e[0] > 0 {
-            0
-        } else if e[1] > 0 {
-            1
-        } else {
-            2
-        };
-        e[axis] -= 1;
-        table[k] = (INDEX[e[0] as usize][e[1] as usize][e[2] as usize], axis as u8);
+        let [a, b, c] = EXPONENTS[k];
+        let n =
+            FACTORIAL[(a + b + c) as usize] / (FACTORIAL[a as usize] * FACTORIAL[b as usize] * FACTORIAL[c as usize]);
+        table[k] = n as f64;
         k += 1;
     }
     table
@@ -221,8 +257,48 @@ impl Cubic {
 
     /// The same polynomial expressed in another frame: with q = old_from_new * p,
     /// the result R satisfies R(p) = self(q) for all p.
+    ///
+    /// By degree: each homogeneous part is a symmetric tensor (the
+    /// coefficient of a monomial shared among the orderings of its variables),
+    /// and the substitution multiplies each of its indices by old_from_new,
+    /// 280 multiply-adds, against 400 for the 20 x 20 matrix alone.
     pub fn rotated(&self, old_from_new: DMat3) -> Cubic {
-        Cubic(FrameChange::new(old_from_new).apply(&self.0))
+        let cols = old_from_new.to_cols_array_2d();
+        // m[i][a]: row i, column a; q_i = sum_a m[i][a] p_a.
+        let m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|a| cols[a][i]));
+        let c = &self.0;
+        let mut out = [0.0; N_COEFFS];
+        out[0] = c[0];
+        for a in 0..3 {
+            out[1 + a] = (0..3).map(|i| c[1 + i] * m[i][a]).sum();
+        }
+        // Degree 2: Q' = M^T Q M.
+        let q: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| c[PAIR[i][j]] / ORDERINGS[PAIR[i][j]]));
+        let mq: [[f64; 3]; 3] =
+            std::array::from_fn(|a| std::array::from_fn(|j| (0..3).map(|i| m[i][a] * q[i][j]).sum()));
+        for a in 0..3 {
+            for b in 0..3 {
+                out[PAIR[a][b]] += (0..3).map(|j| mq[a][j] * m[j][b]).sum::<f64>();
+            }
+        }
+        // Degree 3: T' = T x_1 M x_2 M x_3 M, one index at a time.
+        let t: [[[f64; 3]; 3]; 3] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| std::array::from_fn(|k| c[TRIPLE[i][j][k]] / ORDERINGS[TRIPLE[i][j][k]]))
+        });
+        let t1: [[[f64; 3]; 3]; 3] = std::array::from_fn(|a| {
+            std::array::from_fn(|j| std::array::from_fn(|k| (0..3).map(|i| m[i][a] * t[i][j][k]).sum()))
+        });
+        let t2: [[[f64; 3]; 3]; 3] = std::array::from_fn(|a| {
+            std::array::from_fn(|b| std::array::from_fn(|k| (0..3).map(|j| m[j][b] * t1[a][j][k]).sum()))
+        });
+        for a in 0..3 {
+            for b in 0..3 {
+                for d in 0..3 {
+                    out[TRIPLE[a][b][d]] += (0..3).map(|k| m[k][d] * t2[a][b][k]).sum::<f64>();
+                }
+            }
+        }
+        Cubic(out)
     }
 
     /// The polynomial about another origin: R(p) = self(p + d). Each monomial
@@ -292,57 +368,6 @@ impl Cubic {
 #[inline]
 fn dot(a: &[f64; N_COEFFS], b: &[f64; N_COEFFS]) -> f64 {
     a.iter().zip(b).map(|(a, b)| a * b).sum()
-}
-
-/// The 20x20 linear map that substitutes a linear change of variables
-/// q = old_from_new * p into a cubic: c_new = T c_old.
-///
-/// Column k of T holds the coefficients of m_k(old_from_new * p), the product of
-/// the rows of old_from_new (linear forms in p) raised to m_k's exponents.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FrameChange(pub [[f64; N_COEFFS]; N_COEFFS]);
-
-impl FrameChange {
-    pub fn new(old_from_new: DMat3) -> Self {
-        let rows = [old_from_new.row(0), old_from_new.row(1), old_from_new.row(2)];
-        // m_k(old_from_new p) = m_parent(old_from_new p) (row_axis . p), built
-        // up by degree from the constant.
-        let mut columns = [[0.0; N_COEFFS]; N_COEFFS];
-        columns[0][0] = 1.0;
-        for k in 1..N_COEFFS {
-            let (parent, axis) = PARENT[k];
-            columns[k] = multiply_linear(&columns[parent as usize], rows[axis as usize]);
-        }
-        let mut t = [[0.0; N_COEFFS]; N_COEFFS];
-        for (k, column) in columns.iter().enumerate() {
-            for (row, &value) in t.iter_mut().zip(column) {
-                row[k] = value;
-            }
-        }
-        FrameChange(t)
-    }
-
-    pub fn apply(&self, c: &[f64; N_COEFFS]) -> [f64; N_COEFFS] {
-        self.0.map(|row| dot(&row, c))
-    }
-}
-
-/// poly(p) * (l . p), for poly of degree <= 2.
-fn multiply_linear(poly: &[f64; N_COEFFS], l: DVec3) -> [f64; N_COEFFS] {
-    let mut out = [0.0; N_COEFFS];
-    for (k, &c) in poly.iter().enumerate() {
-        if c == 0.0 {
-            continue;
-        }
-        let e = EXPONENTS[k];
-        debug_assert!(e.iter().sum::<u8>() < 3, "product would exceed degree 3");
-        for axis in 0..3 {
-            let mut raised = e;
-            raised[axis] += 1;
-            out[index_of(raised)] += c * l[axis];
-        }
-    }
-    out
 }
 
 #[cfg(test)]
@@ -470,7 +495,11 @@ mod tests {
     #[test]
     fn identity_and_axis_permutation() {
         let c: [f64; N_COEFFS] = std::array::from_fn(|k| k as f64 + 1.0);
-        assert_eq!(Cubic(c).rotated(DMat3::IDENTITY).0, c);
+        let same = Cubic(c).rotated(DMat3::IDENTITY).0;
+        assert!(
+            same.iter().zip(&c).all(|(a, b)| (a - b).abs() <= 1e-14 * b.abs()),
+            "{same:?}"
+        );
         // Swapping x and y maps the coefficient of x^2 y to that of x y^2.
         let swap = DMat3::from_cols(DVec3::Y, DVec3::X, DVec3::Z);
         let mut e = [0.0; N_COEFFS];

@@ -14,7 +14,7 @@ use glam::{DMat3, DVec3};
 use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use super::fit::{fit_or_plane, Fit, FitOptions, PointCloud, MAX_POINTS};
+use super::fit::{fit_or_plane, fit_quality, Fit, FitOptions, FitQuality, PointCloud, MAX_POINTS};
 use super::poly::{Cubic, N_COEFFS};
 use crate::error::Result;
 use crate::geometry::TriangleMesh;
@@ -39,12 +39,9 @@ pub struct PrecomputeStats {
     /// Whether m was capped at [`MAX_POINTS`] ([`PointCloud::is_capped`]).
     pub capped_cloud: bool,
     pub seconds: f64,
-    /// Mean over vertices of the kernel-weighted mean |P| at the sampled points
-    /// (sigma_n), of the fits solved (also where a plane replaced one).
-    pub mean_abs_value: f64,
-    /// Mean over vertices of the kernel-weighted mean angle(grad P, n), degrees,
-    /// of the fits solved.
-    pub mean_normal_angle: f64,
+    /// Mean over the fits of their [`FitQuality`] (of the fits solved, also
+    /// where a plane replaced one); measured by the per-vertex precompute only.
+    pub quality: Option<FitQuality>,
     /// Vertices whose kernel held fewer than 20 points: planes where the cloud
     /// was capped ([`fit_or_plane`]), else fits the regularisers dominate.
     pub sparse_fits: usize,
@@ -58,8 +55,7 @@ pub struct PrecomputeStats {
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct FitTotals {
     fits: usize,
-    sum_abs_value: f64,
-    sum_normal_angle: f64,
+    quality: Option<FitQuality>,
     sparse_fits: usize,
     max_pivot_ratio: f64,
 }
@@ -67,10 +63,14 @@ pub(crate) struct FitTotals {
 impl FitTotals {
     pub(crate) fn add(&mut self, fit: &Fit) {
         self.fits += 1;
-        self.sum_abs_value += fit.mean_abs_value;
-        self.sum_normal_angle += fit.mean_normal_angle;
         self.sparse_fits += usize::from(fit.kernel_points < N_COEFFS);
         self.max_pivot_ratio = self.max_pivot_ratio.max(fit.pivot_ratio);
+    }
+
+    fn add_quality(&mut self, quality: &FitQuality) {
+        let sum = self.quality.get_or_insert_with(FitQuality::default);
+        sum.mean_abs_value += quality.mean_abs_value;
+        sum.mean_normal_angle += quality.mean_normal_angle;
     }
 
     pub(crate) fn stats(&self, cloud: &PointCloud, seconds: f64, extent_sigma_n: f64) -> PrecomputeStats {
@@ -80,8 +80,10 @@ impl FitTotals {
             cloud_points: cloud.len(),
             capped_cloud: cloud.is_capped(),
             seconds,
-            mean_abs_value: self.sum_abs_value / n,
-            mean_normal_angle: self.sum_normal_angle / n,
+            quality: self.quality.map(|q| FitQuality {
+                mean_abs_value: q.mean_abs_value / n,
+                mean_normal_angle: q.mean_normal_angle / n,
+            }),
             sparse_fits: self.sparse_fits,
             max_pivot_ratio: self.max_pivot_ratio,
             extent_sigma_n,
@@ -150,14 +152,24 @@ impl VertexDescriptors {
             .par_iter()
             .zip(&mesh.normals)
             .progress_with(bar)
-            .map(|(p, n)| fit_or_plane(&cloud, p.as_dvec3(), n.as_dvec3(), sigma_n, DMat3::IDENTITY, options))
-            .collect::<Result<_>>()?;
+            .map(|(p, n)| {
+                let (p, n) = (p.as_dvec3(), n.as_dvec3());
+                let fit = fit_or_plane(&cloud, p, n, sigma_n, DMat3::IDENTITY, options)?;
+                Ok((
+                    fit,
+                    fit_quality(&cloud, p, sigma_n, DMat3::IDENTITY, options, &fit.poly),
+                ))
+            })
+            .collect::<Result<Vec<(Fit, FitQuality)>>>()?;
         let mut totals = FitTotals::default();
-        fits.iter().for_each(|f| totals.add(f));
+        for (fit, quality) in &fits {
+            totals.add(fit);
+            totals.add_quality(quality);
+        }
         let (lo, hi) = mesh.bounds();
         let extent_sigma_n = f64::from((hi - lo).max_element()) / sigma_n;
         let stats = totals.stats(&cloud, start.elapsed().as_secs_f64(), extent_sigma_n);
-        let coeffs = fits.iter().map(|f| f.poly.to_f32()).collect();
+        let coeffs = fits.iter().map(|(f, _)| f.poly.to_f32()).collect();
         Ok(VertexDescriptors { sigma_n, coeffs, stats })
     }
 

@@ -3,6 +3,8 @@
 //! The network places x' near, not on, the surface. Rays from x' along +grad P
 //! and -grad P find the surface; the nearer hit is the exit vertex. A sample
 //! whose rays both miss is lost, which is why projection never adds energy.
+//! The second ray only needs to look as far as the first one's hit, so the
+//! side where P says the surface is goes first.
 
 use glam::{DMat3, DVec3, Vec3};
 
@@ -10,15 +12,19 @@ use super::Cubic;
 use crate::geometry::{Bvh, Hit};
 
 /// The nearer of the hits along +/-`gradient` from `point` within `max_distance`,
-/// or None (a miss) when neither ray hits or the gradient vanishes.
+/// or None (a miss) when neither ray hits or the gradient vanishes. The ray
+/// along +`gradient` runs first and wins a tie; the sign of `gradient`
+/// changes only which ray that is.
 pub fn project(bvh: &Bvh, point: Vec3, gradient: Vec3, max_distance: f32) -> Option<Hit> {
     let direction = gradient.try_normalize()?;
     if !point.is_finite() {
         return None;
     }
-    let forward = bvh.closest_hit(point, direction, 0.0, max_distance);
-    let backward = bvh.closest_hit(point, -direction, 0.0, max_distance);
-    match (forward, backward) {
+    let first = bvh.closest_hit(point, direction, 0.0, max_distance);
+    let reach = first.as_ref().map_or(max_distance, |f| f.t);
+    // Inclusive of `reach`: a hit at the same distance loses the tie.
+    let second = bvh.closest_hit(point, -direction, 0.0, reach);
+    match (first, second) {
         (Some(f), Some(b)) => Some(if f.t <= b.t { f } else { b }),
         (f, b) => f.or(b),
     }
@@ -26,7 +32,8 @@ pub fn project(bvh: &Bvh, point: Vec3, gradient: Vec3, max_distance: f32) -> Opt
 
 /// [`project`] for a sample in the scaled incident frame: `local` is the
 /// world point `entry + sigma_n * frame * local`, and P's gradient there is
-/// taken to world space by the same frame.
+/// taken to world space by the same frame. Where P > 0 the zero set lies
+/// down the gradient, so that ray goes first.
 pub fn project_local(
     bvh: &Bvh,
     entry: DVec3,
@@ -38,7 +45,8 @@ pub fn project_local(
 ) -> Option<Hit> {
     let point = entry + sigma_n * (*frame * local);
     let gradient = *frame * poly.gradient(local);
-    project(bvh, point.as_vec3(), gradient.as_vec3(), max_distance)
+    let towards_surface = if poly.eval(local) > 0.0 { -gradient } else { gradient };
+    project(bvh, point.as_vec3(), towards_surface.as_vec3(), max_distance)
 }
 
 #[cfg(test)]
