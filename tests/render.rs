@@ -536,7 +536,7 @@ fn render_cli_refuses_bad_input() {
 /// `render` takes its model from the binary, so it renders the learned
 /// method from a folder that holds no `models/`; `--model` still overrides
 /// it, and a folder without a model is named in the error. `--out` names
-/// the images as given, dots and all.
+/// the images as given, dots and all, or the scene's inside a folder.
 #[test]
 fn render_finds_its_model_from_any_folder() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -558,7 +558,13 @@ fn render_finds_its_model_from_any_folder() {
     let out = run(&["--model", root.join("models").to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // A dot in the name is part of it; a trailing .exr is the format's.
-    for (name, written) in [("cell-0.25", "cell-0.25"), ("named.exr", "named")] {
+    let cases = [
+        ("cell-0.25", "cell-0.25"),
+        ("named.exr", "named"),
+        ("upper.EXR", "upper"),
+        ("renders/", "renders/tiny"),
+    ];
+    for (name, written) in cases {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_render"))
             .current_dir(&folder)
             .arg(&scene)

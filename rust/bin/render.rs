@@ -65,7 +65,7 @@ struct Cli {
     /// Longest path, in scattering events.
     #[arg(long, default_value_t = 64)]
     max_depth: u32,
-    /// Output image: PATH.exr and PATH.png (default out/<scene>.exr).
+    /// Output image: PATH.exr and PATH.png, or FOLDER/<scene>.exr and .png for a folder (default out/<scene>.exr)
     #[arg(long)]
     out: Option<PathBuf>,
     /// Accept open meshes with a subsurface material (with a warning).
@@ -173,11 +173,8 @@ fn run(cli: Cli) -> Result<()> {
     for warning in renderer.subsurface().fit_warnings() {
         log::warn!("{warning}");
     }
-    let out = cli.out.unwrap_or_else(|| {
-        let stem = cli.scene.file_stem().unwrap_or_default();
-        Path::new("out").join(stem)
-    });
-    let (exr, png) = image_paths(&out);
+    let stem = cli.scene.file_stem().unwrap_or_default();
+    let (exr, png) = image_paths(cli.out.as_deref().unwrap_or(Path::new("out/")), stem);
     film.write_exr(&exr)?;
     film.write_png(&png)?;
     if cli.json {
@@ -221,13 +218,19 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-/// PATH.exr and PATH.png for `--out PATH`: a trailing .exr or .png is dropped
-/// first, and any other dot belongs to the name (`--out cell-0.25` writes
-/// cell-0.25.exr, not cell-0.exr).
-fn image_paths(out: &Path) -> (PathBuf, PathBuf) {
-    let base = match out.extension().and_then(|e| e.to_str()) {
-        Some("exr" | "png") => out.with_extension(""),
-        _ => out.to_path_buf(),
+/// PATH.exr and PATH.png for `--out PATH`: a trailing .exr or .png (in any
+/// case) is dropped first, and any other dot belongs to the name (`--out
+/// cell-0.25` writes cell-0.25.exr, not cell-0.exr). A folder, existing or
+/// written with a trailing separator, gets the scene's name inside it.
+fn image_paths(out: &Path, scene_stem: &std::ffi::OsStr) -> (PathBuf, PathBuf) {
+    let folder = out.is_dir() || out.as_os_str().to_string_lossy().ends_with(std::path::is_separator);
+    let base = if folder {
+        out.join(scene_stem)
+    } else {
+        match out.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("exr") || e.eq_ignore_ascii_case("png") => out.with_extension(""),
+            _ => out.to_path_buf(),
+        }
     };
     let with = |extension: &str| {
         let mut name = base.clone().into_os_string();

@@ -29,8 +29,9 @@ use super::precompute::{FitTotals, PrecomputeStats};
 use crate::error::Result;
 use crate::geometry::TriangleMesh;
 
-/// Side of a cell in units of sigma_n: the largest re-centring, half the cell's
-/// diagonal, is 0.87 sigma_n. Against cells of sigma_n / 4, the four
+/// Side of a cell in units of sigma_n: the largest re-centring, the cell's
+/// diagonal (the fit is made at the first entry to reach the cell, anywhere
+/// in it), is 0.87 sigma_n. Against cells of sigma_n / 4, the four
 /// evaluation scenes at 256 spp moved by 0.1-0.4% (relative L2) and their bias
 /// against volpath not at all, for a third as many fits; cells of sigma_n
 /// moved soap by 1.1%.

@@ -260,8 +260,8 @@ impl Cubic {
     ///
     /// By degree: each homogeneous part is a symmetric tensor (the
     /// coefficient of a monomial shared among the orderings of its variables),
-    /// and the substitution multiplies each of its indices by old_from_new,
-    /// 280 multiply-adds, against 400 for the 20 x 20 matrix alone.
+    /// and the substitution multiplies each of its indices by old_from_new:
+    /// about 300 multiply-adds, against 400 to apply a 20 x 20 matrix alone.
     pub fn rotated(&self, old_from_new: DMat3) -> Cubic {
         let cols = old_from_new.to_cols_array_2d();
         // m[i][a]: row i, column a; q_i = sum_a m[i][a] p_a.

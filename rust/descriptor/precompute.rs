@@ -39,8 +39,9 @@ pub struct PrecomputeStats {
     /// Whether m was capped at [`MAX_POINTS`] ([`PointCloud::is_capped`]).
     pub capped_cloud: bool,
     pub seconds: f64,
-    /// Mean over the fits of their [`FitQuality`] (of the fits solved, also
-    /// where a plane replaced one); measured by the per-vertex precompute only.
+    /// Mean over the fits of the [`FitQuality`] of the descriptor kept (the
+    /// plane, where one replaced a fit); measured by the per-vertex
+    /// precompute only.
     pub quality: Option<FitQuality>,
     /// Vertices whose kernel held fewer than 20 points: planes where the cloud
     /// was capped ([`fit_or_plane`]), else fits the regularisers dominate.
