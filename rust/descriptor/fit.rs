@@ -215,18 +215,29 @@ pub struct FitQuality {
     pub mean_normal_angle: f64,
 }
 
-/// The kernel's points of the cloud around x, radius `cutoff` sigma_n.
-fn kernel(cloud: &PointCloud, x: DVec3, sigma_n: f64, options: &FitOptions) -> Vec<usize> {
-    let radius = options.cutoff * sigma_n;
-    cloud
-        .tree
-        .query(&x.to_array())
-        .within::<SquaredEuclidean<f64>>(radius * radius)
-        .unsorted()
-        .execute()
-        .iter()
-        .map(|n| n.item as usize)
-        .collect()
+/// The points a fit reads: every point of the cloud within `cutoff` sigma_n
+/// of x, or an even stride of them past [`MAX_KERNEL_POINTS`].
+struct Kernel {
+    read: Vec<usize>,
+    /// Points inside the cut-off, read or not.
+    total: usize,
+}
+
+impl Kernel {
+    fn around(cloud: &PointCloud, x: DVec3, sigma_n: f64, options: &FitOptions) -> Self {
+        let radius = options.cutoff * sigma_n;
+        let inside = cloud
+            .tree
+            .query(&x.to_array())
+            .within::<SquaredEuclidean<f64>>(radius * radius)
+            .unsorted()
+            .execute();
+        let stride = inside.len().div_ceil(MAX_KERNEL_POINTS).max(1);
+        Kernel {
+            read: inside.iter().step_by(stride).map(|n| n.item as usize).collect(),
+            total: inside.len(),
+        }
+    }
 }
 
 /// Fits P around `x` (scene units) with kernel size `sigma_n`; `local_from_world`
@@ -237,15 +248,13 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
     }
     let inv_sigma = 1.0 / sigma_n;
     let scaled = |b: DVec3| local_from_world * ((b - x) * inv_sigma);
-    let neighbours = kernel(cloud, x, sigma_n, options);
-    if neighbours.is_empty() {
+    let kernel = Kernel::around(cloud, x, sigma_n, options);
+    if kernel.total == 0 {
         return Ok(planar_fit(cloud, x, local_from_world));
     }
-    let stride = neighbours.len().div_ceil(MAX_KERNEL_POINTS);
-    let read = neighbours.iter().step_by(stride);
-    let scale = neighbours.len() as f64 / read.len() as f64;
+    let scale = kernel.total as f64 / kernel.read.len() as f64;
 
-    let kernel_rows = read.map(|&i| {
+    let kernel_rows = kernel.read.iter().map(|&i| {
         let b = scaled(DVec3::from(cloud.points[i]));
         (
             b,
@@ -270,7 +279,7 @@ pub fn fit(cloud: &PointCloud, x: DVec3, sigma_n: f64, local_from_world: DMat3, 
     c[1..].copy_from_slice(&solution);
     Ok(Fit {
         poly: Cubic(c),
-        kernel_points: neighbours.len(),
+        kernel_points: kernel.total,
         pivot_ratio,
     })
 }
@@ -285,10 +294,8 @@ pub fn fit_quality(
     options: &FitOptions,
     poly: &Cubic,
 ) -> FitQuality {
-    let neighbours = kernel(cloud, x, sigma_n, options);
-    let stride = neighbours.len().div_ceil(MAX_KERNEL_POINTS).max(1);
     let (mut weight, mut value, mut angle) = (0.0, 0.0, 0.0);
-    for &i in neighbours.iter().step_by(stride) {
+    for &i in &Kernel::around(cloud, x, sigma_n, options).read {
         let b = local_from_world * ((DVec3::from(cloud.points[i]) - x) * (1.0 / sigma_n));
         let w = (-0.5 * b.length_squared()).exp();
         weight += w;
